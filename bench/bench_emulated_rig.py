@@ -126,7 +126,7 @@ def main(argv=None) -> int:
     if proc.returncode != 0:
         print(proc.stdout[-3000:], proc.stderr[-3000:])
         return 1
-    stats = analyse(read(next((tmp / "bags").glob("*.mcap"))))
+    stats = analyse(read(next((tmp / "bags").glob("*/metadata.yaml")).parent))  # the bag directory
     print(f"## Emulated rig, {args.policy}, {args.episodes} + {args.episodes} episodes "
           f"(experiment command {wall:.0f} s wall incl. set-up, analysis)\n")
     print("| mode | episode s | homing s | steps | servo motion s/step | settle wait s/step |"

@@ -55,7 +55,7 @@ def step_rate(policy: str, episodes: int) -> dict:
     from tentacle_interfaces.msg import Episode
     from tentacle_interfaces.srv import StartEpisode
 
-    from tentacle_model import contract
+    from tentacle_interfaces import contract
 
     a = PolicyArtifact.load(policy)
     design = ROOT / a.meta["design"]["file"]

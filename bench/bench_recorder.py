@@ -37,7 +37,9 @@ def publisher(seconds: float, rate: float) -> None:
     from sensor_msgs.msg import JointState
     from visualization_msgs.msg import Marker, MarkerArray
 
-    from tentacle_model import contract
+    from tentacle_interfaces import contract
+    from tentacle_model.frames import BASE_FRAME
+    from tentacle_model.names import joint_names, winch_names
 
     rclpy.init()
     node = rclpy.create_node("bench_publisher", namespace=contract.NAMESPACE)
@@ -50,16 +52,16 @@ def publisher(seconds: float, rate: float) -> None:
             sys.exit("publisher: the recorder did not subscribe within 30 s")
         time.sleep(0.01)
 
-    winches = JointState(name=contract.winch_names(2), position=[0.0, 0.0], velocity=[0.0, 0.0],
+    winches = JointState(name=winch_names(2), position=[0.0, 0.0], velocity=[0.0, 0.0],
                          effort=[0.0, 0.0])
-    joints = JointState(name=contract.joint_names(3), position=[0.0, 0.0, 0.0])
+    joints = JointState(name=joint_names(3), position=[0.0, 0.0, 0.0])
     tip = PointStamped()
     markers = MarkerArray(markers=[
         Marker(ns="chain", id=0, type=Marker.LINE_STRIP, points=[Point(x=0.12 * i) for i in range(4)]),
         Marker(ns="tendons", id=1, type=Marker.LINE_LIST, points=[Point(x=0.06 * i) for i in range(8)]),
         Marker(ns="goal", id=2, type=Marker.SPHERE)])
     for msg in (winches, joints, tip, *markers.markers):
-        msg.header.frame_id = contract.BASE_FRAME
+        msg.header.frame_id = BASE_FRAME
     sent = dict.fromkeys(TOPICS, 0)
     period = 1.0 / rate
     print("MATCHED", flush=True)
@@ -112,7 +114,7 @@ def main() -> None:
     out = Path(tempfile.mkdtemp(prefix="bench_recorder_"))
     recorder = NodeProcess("tentacle_policy", "recorder",
                            ["--ros-args", "-r", "__ns:=/tentacle", "-p", f"output_dir:={out}",
-                            "-p", "filename:=bench.mcap", "-p", f"topics:=[{','.join(TOPICS)}]"],
+                            "-p", "bag_name:=bench", "-p", f"topics:=[{','.join(TOPICS)}]"],
                            out / "recorder.log")
     pub = subprocess.Popen([sys.executable, __file__, "--publisher", "--seconds", str(args.seconds),
                             "--rate", str(args.rate)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
@@ -140,7 +142,7 @@ def main() -> None:
     finally:
         pub.wait(60)
         code = recorder.stop(signal.SIGINT, timeout=60)
-    bag = out / "bench.mcap"
+    bag = out / "bench" / "bench_0.mcap"  # the bag directory's MCAP file
     with open(bag, "rb") as fh:
         reader = make_reader(fh)
         summary = reader.get_summary()

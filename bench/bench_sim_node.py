@@ -36,8 +36,10 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
-from tentacle_model import TendonDesign, contract, solve
-from tentacle_model.ros_convert import winch_command
+from tentacle_interfaces import contract
+from tentacle_model import TendonDesign, solve
+from tentacle_model.names import joint_names
+from tentacle_model.ros.convert import winch_command
 from tentacle_model.sampling import random_commands
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,11 +52,12 @@ BARE_TIMER = """
 import sys, rclpy
 from rclpy.executors import ExternalShutdownException
 from sensor_msgs.msg import JointState
-from tentacle_model import contract
+from tentacle_interfaces import contract
+from tentacle_model.names import joint_names
 rclpy.init()
 node = rclpy.create_node("bare_timer", namespace="%s")
 pub = node.create_publisher(JointState, "joint_states", contract.qos_profile("joint_states"))
-msg = JointState(name=contract.joint_names(3), position=[0.0] * 3)
+msg = JointState(name=joint_names(3), position=[0.0] * 3)
 def tick():
     msg.header.stamp = node.get_clock().now().to_msg()
     pub.publish(msg)

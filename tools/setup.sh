@@ -24,15 +24,38 @@ flock 9
 # re-executing our Python with our venv's lib/ on LD_LIBRARY_PATH.
 unset _ROS_WHEELS_BOOTSTRAP_COMPLETE
 
-if [ ! -x "$PY" ]; then
-  say "creating .venv (python3.11)"
-  python3.11 -m venv "$VENV"
+# Where ROS comes from. An apt install of Jazzy (Ubuntu 24.04) has rclpy, the messages and most
+# Python packages (the package.xml rosdep keys): the venv sees them (--system-site-packages) and
+# pip adds only what Ubuntu lacks. Otherwise ROS comes from the wheels of requirements.txt.
+ROS_APT=/opt/ros/jazzy
+if [ -d "$ROS_APT" ]; then
+  set +u; source "$ROS_APT/setup.bash"; set -u   # setup.bash reads unset variables
+  req_files=(requirements-apt-jazzy.txt)
+  pip_args=(-r requirements-apt-jazzy.txt)
+  if [ ! -x "$PY" ]; then
+    say "creating .venv on ROS 2 Jazzy from apt ($ROS_APT)"
+    python3 -m venv --system-site-packages "$VENV"
+    # ROS from apt needs its environment: activating the venv sources it, then puts this venv
+    # (where the workspace is built) first for ament look-ups and its lib/ (the generated
+    # interfaces' libraries carry no RPATH) on the loader path.
+    cat >> "$VENV/bin/activate" <<EOS
+source "$ROS_APT/setup.bash"
+export AMENT_PREFIX_PATH="$VENV:\$AMENT_PREFIX_PATH" LD_LIBRARY_PATH="$VENV/lib:\$LD_LIBRARY_PATH"
+EOS
+  fi
+else
+  req_files=(requirements.txt constraints.txt)
+  pip_args=(-r requirements.txt -c constraints.txt)
+  if [ ! -x "$PY" ]; then
+    say "creating .venv (python3.11)"
+    python3.11 -m venv "$VENV"
+  fi
 fi
 
-req_hash="$(cat requirements.txt constraints.txt | sha256sum | cut -d' ' -f1)"
+req_hash="$(cat "${req_files[@]}" | sha256sum | cut -d' ' -f1)"
 if [ "$(cat "$VENV/.requirements.sha256" 2>/dev/null || true)" != "$req_hash" ]; then
   say "installing requirements (first time: a few minutes, about 6 GB, torch ships CUDA)"
-  "$PY" -m pip install -q -r requirements.txt -c constraints.txt
+  "$PY" -m pip install -q "${pip_args[@]}"
   rm -f "$VENV/.build.sha256"   # new dependencies: rebuild the workspace against them
   echo "$req_hash" > "$VENV/.requirements.sha256"
 else
@@ -60,18 +83,20 @@ fi
 
 # ament_index_python (get_package_share_directory, ...) raises without AMENT_PREFIX_PATH;
 # default it to the venv in every venv Python, so nodes need no sourcing either.
-AMENT_PTH="$VENV/lib/python3.11/site-packages/tentamorph_ament_prefix.pth"
+AMENT_PTH="$(echo "$VENV"/lib/python3.*/site-packages)/tentamorph_ament_prefix.pth"  # 3.11 wheels, 3.12 apt
 [ -f "$AMENT_PTH" ] || \
   echo "import os, sys; os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)" > "$AMENT_PTH"
 
-# Content hash of the sources and the design and policy files the packages install (tracked +
-# untracked, not ignored) and of this script: any
-# new, edited or deleted file triggers a rebuild.
+# Content hash of the sources (tracked + untracked, not ignored) and of this script: any
+# new, edited or deleted file triggers a rebuild. The files the packages install (designs,
+# policies, driver, emulation and vision configs) live in their packages under src/; the
+# repo's config/<dir> entries are symlinks into them, so hashing src/ covers them once
+# (a pathspec through such a link would list nothing, or the moved files twice).
 src_files() {
   if git rev-parse --is-inside-work-tree >/dev/null 2>&1; then
-    git ls-files -z -co --exclude-standard -- src config/designs config/policies
+    git ls-files -z -co --exclude-standard -- src
   else
-    find src config/designs config/policies -type f -print0
+    find src -type f -print0
   fi
 }
 build_hash="$( { src_files | grep -zv __pycache__ | while IFS= read -r -d '' f; do
@@ -89,7 +114,12 @@ if [ "$(cat "$VENV/.build.sha256" 2>/dev/null || true)" != "$build_hash" ]; then
   # packages are missing for any process running meanwhile.)
   old_files="$(mktemp)"
   cat build/*/install.log 2>/dev/null | sort -u > "$old_files" || true
-  "$VENV/bin/colcon" build --base-paths src --merge-install --install-base "$VENV"
+  # src/tf2_msgs stands in for upstream tf2_msgs (no wheel): skip it when a real one is
+  # installed. Ours is built into this venv too, so "import tf2_msgs" cannot tell them
+  # apart; TF2Error exists only in upstream's.
+  skip=()
+  "$PY" -c 'from tf2_msgs.msg import TF2Error' 2>/dev/null && skip=(--packages-skip tf2_msgs)
+  "$VENV/bin/colcon" build --base-paths src --merge-install --install-base "$VENV" "${skip[@]}"
   cat build/*/install.log 2>/dev/null | sort -u | comm -23 "$old_files" - | xargs -r -d '\n' rm -f
   rm -f "$old_files"
   echo "$build_hash" > "$VENV/.build.sha256"

@@ -13,9 +13,11 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- not in rosdep under these names on every platform: pip packages torch and gymnasium -->
   <exec_depend>python3-torch</exec_depend>
-  <exec_depend>python3-gymnasium</exec_depend>
+  <!-- no rosdep key: pip packages (requirements.txt) -->
+  <!-- pip: gymnasium (the Gymnasium wrapper of the reaching environment) -->
+  <!-- pip: cma (CMA-ES, the black-box co-design baseline) -->
+  <!-- pip: ray (co-design sweeps on a Ray cluster) -->
 
   <test_depend>python3-pytest</test_depend>
 

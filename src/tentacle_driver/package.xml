@@ -13,8 +13,11 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-serial</exec_depend>
+  <!-- the ROS package of ROBOTIS' SDK (from PyPI as dynamixel-sdk in a wheel-only install) -->
   <exec_depend>dynamixel_sdk</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <!-- the driver is a lifecycle node -->
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>tentacle_interfaces</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

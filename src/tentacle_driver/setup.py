@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'tentacle_driver'
@@ -9,6 +11,10 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        # the rig's driver config and the emulated chain's non-idealities (the repo's
+        # config/driver and config/emulation link here), found from any directory
+        ('share/' + package_name + '/config/driver', glob('config/driver/*.yaml')),
+        ('share/' + package_name + '/config/emulation', glob('config/emulation/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

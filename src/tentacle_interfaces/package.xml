@@ -9,12 +9,16 @@
   <license>Apache-2.0</license>
 
   <buildtool_depend>ament_cmake</buildtool_depend>
+  <!-- installs tentacle_interfaces/contract.py next to the generated Python messages -->
+  <buildtool_depend>ament_cmake_python</buildtool_depend>
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
 
   <depend>builtin_interfaces</depend>
   <depend>geometry_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
+  <!-- contract.qos_profile builds rclpy QoS profiles (imported when called) -->
+  <exec_depend>rclpy</exec_depend>
 
   <member_of_group>rosidl_interface_packages</member_of_group>
 

@@ -12,8 +12,9 @@ setup(
         # the ament index marker lets ROS tools (ament_index, ros2 run) find the package
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        # the workspace's design files, so nodes find config/designs/... from any directory
-        ('share/' + package_name + '/config/designs', glob('../../config/designs/*.yaml')),
+        # the shipped designs (the repo's config/designs links here): found through the
+        # ament index from any directory (tentacle_model.paths)
+        ('share/' + package_name + '/config/designs', glob('config/designs/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -11,16 +11,25 @@
   <exec_depend>tentacle_model</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- the mcap Python package (PyPI "mcap"; no rosdep key) writes the files -->
-  <!-- the replay analysis reads bags with rosbags (PyPI "rosbags"; no rosdep key) -->
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- the policy node runs the trained policy (policy.pt) -->
+  <exec_depend>python3-torch</exec_depend>
+  <!-- no rosdep key: pip packages (requirements.txt) -->
+  <!-- pip: mcap (writes the recorder's MCAP files) -->
+  <!-- pip: rosbags (the replay analysis reads bags) -->
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>tentacle_interfaces</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- test_identify drives the emulated rig -->
+  <test_depend>tentacle_driver</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

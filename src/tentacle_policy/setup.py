@@ -14,10 +14,11 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
     ] + [
-        # the workspace's exported policies, so `policy:=<name>` works from any directory
+        # the shipped policies (the repo's config/policies links here), so `policy:=<name>`
+        # works from any directory (tentacle_model.paths)
         (os.path.join('share', package_name, 'config', 'policies', os.path.basename(d)),
          glob(os.path.join(d, 'policy.*')))
-        for d in sorted(glob('../../config/policies/*')) if os.path.isfile(os.path.join(d, 'policy.json'))
+        for d in sorted(glob('config/policies/*')) if os.path.isfile(os.path.join(d, 'policy.json'))
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -33,6 +34,8 @@ setup(
             'tentacle-analyze = tentacle_policy.analyze:main',
             'recover = tentacle_policy.recover_cli:main',
             'tentacle-recover = tentacle_policy.recover_cli:main',
+            'identify = tentacle_policy.identify_cli:main',
+            'tentacle-identify = tentacle_policy.identify_cli:main',
         ],
     },
 )

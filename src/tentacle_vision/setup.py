@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'tentacle_vision'
@@ -10,6 +12,9 @@ setup(
         # the ament index marker lets ROS tools (ament_index, ros2 run) find the package
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        # the shipped camera, tag layout, board and tag calibration (the repo's config/vision
+        # links here), found from any directory (tentacle_model.paths)
+        ('share/' + package_name + '/config/vision', glob('config/vision/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

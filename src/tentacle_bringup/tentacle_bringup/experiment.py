@@ -29,30 +29,35 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tentacle_model.paths import EMULATION, VISION, InputNotFoundError, resolve_input, user_output_dir
 from tentacle_policy.artifact import ArtifactError, PolicyArtifact
 
 from .graphs import GRAPHS, GraphError, load_graph, parse_param_override
 from .runner import GraphRunner, RunnerError
 
 OUTCOME = {1: "reached", 2: "timeout", 3: "aborted"}
+EXCITATION_TIMEOUT_S = 600.0
 
 
 CAMERA_INFO = "config/vision/camera_info.yaml"
 TAG_MARGIN_M = 0.05  # half a tag and its quiet zone, plus the chain's width, around every point
 
 
-def camera_over_workspace(artifact: PolicyArtifact, camera_file: str = CAMERA_INFO) -> dict:
+def camera_over_workspace(artifact: PolicyArtifact, camera_file: str = CAMERA_INFO, excitation: bool = False) -> dict:
     """Where a lab puts the overhead camera for this policy: centred over the box the chain
     sweeps (the straight chain, which the calibration needs, and the policy's rollout on its
-    model) and high enough that the box plus ``TAG_MARGIN_M`` fits the image, at least the
+    model; with ``excitation``, also the model's poses along the excitation sequence) and high enough that the box plus ``TAG_MARGIN_M`` fits the image, at least the
     rig's 0.6 m. The camera's x axis runs along base y (the image's long side)."""
     from tentacle_model import forward_kinematics
     from tentacle_vision.camera import CameraModel
 
-    cam = CameraModel.from_yaml(camera_file)
-    ref = artifact.rollout_model()
-    points = forward_kinematics(np.vstack([np.zeros(artifact.design.num_joints), ref["joint_angles"]]),
-                                artifact.design.link_lengths).reshape(-1, 2)
+    cam = CameraModel.from_yaml(resolve_input(camera_file, *VISION, field="camera_file"))
+    poses = [np.zeros((1, artifact.design.num_joints)), artifact.rollout_model()["joint_angles"]]
+    if excitation:
+        from tentacle_model import solve
+        from tentacle_policy.excitation import excitation_plan
+        poses.append(solve(artifact.design, excitation_plan(artifact.design)).joint_angles)
+    points = forward_kinematics(np.vstack(poses), artifact.design.link_lengths).reshape(-1, 2)
     lo, hi = points.min(0) - TAG_MARGIN_M, points.max(0) + TAG_MARGIN_M
     fx, fy = cam.camera_matrix[0, 0], cam.camera_matrix[1, 1]
     half_x, half_y = 0.5 * cam.height / fy, 0.5 * cam.width / fx  # per m of height: base x, base y
@@ -61,7 +66,8 @@ def camera_over_workspace(artifact: PolicyArtifact, camera_file: str = CAMERA_IN
     return {"camera_x": float(centre[0]), "camera_y": float(centre[1]), "camera_height": float(height)}
 
 
-def prepare(artifact: PolicyArtifact, graph: str, out: Path, seed: int, physical_chain: str) -> dict:
+def prepare(artifact: PolicyArtifact, graph: str, out: Path, seed: int, physical_chain: str,
+            excitation: bool = False, build_file: str | None = None) -> dict:
     """Write the run's design (and, emulated, the build and the camera calibration) into
     ``out``; returns the graph overrides {node: {param: value}} that use them."""
     out.mkdir(parents=True, exist_ok=True)
@@ -74,14 +80,20 @@ def prepare(artifact: PolicyArtifact, graph: str, out: Path, seed: int, physical
     from tentacle_driver.physical_chain import sample_build
     from tentacle_vision import calibrate_cli, render_cli
 
-    build = sample_build(artifact.design, seed=seed)
+    if build_file:  # a robot built before (e.g. the one a policy was re-tuned for), not a new one
+        from tentacle_model import TendonDesign
+        build = TendonDesign.from_yaml(build_file)
+        meta = {"name": "build", "from": str(build_file), "note": "the emulated robot as built, given by --build-file"}
+    else:
+        build = sample_build(artifact.design, seed=seed)
+        meta = {"name": "build", "seed": seed, "design_digest": artifact.design.digest(),
+                "note": "the emulated robot as built; only the emulator and the renderer see it"}
     build_file = out / "build.yaml"
-    build.to_yaml(build_file, meta={"name": "build", "seed": seed, "design_digest": artifact.design.digest(),
-                                    "note": "the emulated robot as built; only the emulator and the renderer see it"})
+    build.to_yaml(build_file, meta=meta)
     straight = out / "calibration" / "straight.png"
     straight.parent.mkdir(exist_ok=True)
     n = artifact.design.num_joints
-    camera = camera_over_workspace(artifact)
+    camera = camera_over_workspace(artifact, excitation=excitation)
     render_cli.main(["chain", "--angles", *["0"] * n, "--design", str(build_file), "--output", str(straight),
                      "--seed", str(seed), "--camera-x", repr(camera["camera_x"]), "--camera-y",
                      repr(camera["camera_y"]), "--height", repr(camera["camera_height"])])
@@ -107,7 +119,7 @@ class EpisodeClient:
         from tentacle_interfaces.msg import Episode
         from tentacle_interfaces.srv import StartEpisode
 
-        from tentacle_model import contract
+        from tentacle_interfaces import contract
 
         self.StartEpisode = StartEpisode
         self.ctx = rclpy.Context()
@@ -126,14 +138,15 @@ class EpisodeClient:
             with self.lock:
                 self.ends[msg.id] = msg
 
-    def start(self, closed_loop: bool, repetitions: int, alive, timeout: float = 60.0) -> int:
-        """Queue episodes; retried while the node refuses for want of the design. Returns the first id."""
+    def start(self, closed_loop: bool, repetitions: int, alive, timeout: float = 60.0, excitation: bool = False) -> int:
+        """Queue episodes (``excitation``: the design's excitation sequence instead of the policy);
+        retried while the node refuses for want of the design. Returns the first id."""
         deadline, why = time.monotonic() + timeout, "the start_episode service never appeared"
         while time.monotonic() < deadline:
             alive()
             if self.client.service_is_ready():
-                future = self.client.call_async(self.StartEpisode.Request(closed_loop=closed_loop,
-                                                                          repetitions=repetitions))
+                future = self.client.call_async(self.StartEpisode.Request(
+                    closed_loop=closed_loop, repetitions=repetitions, excitation=excitation))
                 while not future.done() and time.monotonic() < deadline:
                     alive()
                     time.sleep(0.02)
@@ -167,18 +180,24 @@ def run(args) -> int:
     artifact = PolicyArtifact.load(args.policy)
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     name = f"{artifact.name}_{args.graph}_seed{args.seed}_{stamp}"
-    out = Path(args.out or Path("runs") / "experiment" / name).resolve()
-    bags = Path(args.bags).resolve()
-    bag = bags / f"{name}.mcap"
-    overrides = prepare(artifact, args.graph, out, args.seed, str(Path(args.physical_chain).resolve())
-                        if args.physical_chain else "")
-    overrides["recorder"] = {"output_dir": str(bags), "filename": bag.name}
+    out = Path(args.out or user_output_dir("runs") / "experiment" / name).resolve()
+    bags = Path(args.bags or user_output_dir("bags")).resolve()
+    bag = bags / name  # a rosbag2 bag directory: NAME/metadata.yaml, NAME/NAME_0.mcap
+    overrides = prepare(artifact, args.graph, out, args.seed, str(resolve_input(
+        args.physical_chain, *EMULATION, field="--physical-chain")) if args.physical_chain else "",
+        excitation=args.excitation, build_file=args.build_file)
+    overrides["recorder"] = {"output_dir": str(bags), "bag_name": bag.name}
+    if args.excitation:  # ~120 steps of ~0.7 s: more than a policy episode's 120 s budget
+        overrides.setdefault("policy_node", {})["episode_timeout_s"] = EXCITATION_TIMEOUT_S
+        args.episode_timeout = max(args.episode_timeout, EXCITATION_TIMEOUT_S + 60.0)
     for text in args.param:
         node, key, value = parse_param_override(text)
         overrides.setdefault(node, {})[key] = value
     graph = load_graph(args.graph, overrides)
-    print(f"experiment: {artifact.policy_id} on the {args.graph} graph, {args.episodes} open + {args.episodes} "
-          f"closed episodes, seed {args.seed}; run directory {out}", flush=True)
+    kinds = ["excitation"] if args.excitation else ["open", "closed"]
+    print(f"experiment: {artifact.policy_id} on the {args.graph} graph, "
+          f"{' + '.join(f'{args.episodes} {k}' for k in kinds)} episodes, seed {args.seed}; run directory {out}",
+          flush=True)
     quiet = (lambda node, stream, line: None) if not args.verbose else None
     t0 = time.monotonic()
     with GraphRunner(graph, on_line=quiet) as runner:
@@ -196,12 +215,12 @@ def run(args) -> int:
         client = EpisodeClient(graph.namespace)
         try:
             k = 0
-            for closed in (False, True):
-                first = client.start(closed, args.episodes, alive)
+            for kind in kinds:
+                first = client.start(kind == "closed", args.episodes, alive, excitation=kind == "excitation")
                 for i in range(args.episodes):
                     end = client.wait_end(first + i, alive, timeout=args.episode_timeout)
                     k += 1
-                    print(f"experiment: episode {k}/{2 * args.episodes} ({'closed' if closed else 'open'} loop): "
+                    print(f"experiment: episode {k}/{len(kinds) * args.episodes} ({kind}): "
                           f"{OUTCOME.get(end.outcome, end.outcome)}, final distance {end.final_distance * 1e3:.2f} mm "
                           f"({time.monotonic() - t0:.0f} s)", flush=True)
         finally:
@@ -225,12 +244,18 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=20, help="episodes per mode (default 20, the paper's)")
     ap.add_argument("--graph", default="emulated", choices=sorted(GRAPHS))
     ap.add_argument("--seed", type=int, default=0, help="seeds the build's fabrication errors and the camera noise")
-    ap.add_argument("--out", help="run directory (default runs/experiment/<policy>_<graph>_seed<S>_<UTC>)")
-    ap.add_argument("--bags", default="bags", help="where the bag goes (default bags/)")
+    ap.add_argument("--out", help="run directory (default runs/experiment/<policy>_<graph>_seed<S>_<UTC> "
+                                  "of the working directory)")
+    ap.add_argument("--bags", help="where the bag goes (default bags/ of the working directory)")
     ap.add_argument("--physical-chain", default="config/emulation/physical_chain.yaml",
                     help="non-idealities of the emulated chain ('' = the ideal model)")
     ap.add_argument("--param", action="append", default=[], metavar="NODE.NAME:=VALUE",
                     help="override a node parameter, e.g. policy_node.settle_time_s:=0.2")
+    ap.add_argument("--build-file", metavar="BUILD.yaml",
+                    help="emulated: the robot as built (a run directory's build.yaml) instead of a new seeded build")
+    ap.add_argument("--excitation", action="store_true",
+                    help="run the design's excitation sequence (tentacle_policy.excitation) instead of the policy, "
+                         "for `identify`; --episodes excitation runs")
     ap.add_argument("--episode-timeout", type=float, default=180.0, help="s to wait for one episode")
     ap.add_argument("--verbose", action="store_true", help="stream every node's log lines")
     args = ap.parse_args(argv)
@@ -240,7 +265,7 @@ def main(argv=None) -> int:
         ap.error(f"--seed: must be >= 0, got {args.seed}")
     try:
         return run(args)
-    except (ArtifactError, GraphError) as exc:
+    except (ArtifactError, GraphError, InputNotFoundError) as exc:
         print(f"tentacle-experiment: {exc}", file=sys.stderr)
         return 2
     except (RuntimeError, RunnerError, TimeoutError) as exc:

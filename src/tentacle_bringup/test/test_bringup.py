@@ -325,7 +325,7 @@ def test_sim_graph_starts_in_order_and_sigint_stops_everything(bringup, ros, tmp
     out = b.output()
     assert "bringup: stopped: recorder exit code 0, sim_node exit code 0" in out
     assert out.index("[recorder] [INFO]") < out.index("bringup: stopped")
-    assert len(list((tmp_path / "bags").glob("*.mcap"))) == 1      # the recorder finished its file
+    assert len(list((tmp_path / "bags").glob("*/metadata.yaml"))) == 1  # the recorder finished its bag
 
 
 def test_node_exiting_stops_the_graph_and_is_named(bringup, tmp_path):
@@ -400,8 +400,9 @@ def test_killed_runner_takes_its_nodes_along(bringup, tmp_path):
         time.sleep(0.05)
     assert not any(live(pid) for pid in pids.values()) and processes_mentioning(run_dir) == []
     shutil.rmtree(run_dir)                                     # the runner had no chance to
-    (bag,) = (tmp_path / "bags").glob("*.mcap")
+    (bag,) = (tmp_path / "bags").glob("*/*.mcap")
     assert bag.read_bytes()[-8:] == b"\x89MCAP0\r\n"       # closed cleanly (summary written)
+    assert (bag.parent / "metadata.yaml").is_file()                  # and the bag's metadata.yaml
 
 
 @pytest.mark.skipif(not HAVE_POLICY_NODE, reason="TODO(lead): tentacle_policy.policy_node not written yet; "

@@ -47,4 +47,5 @@ def test_emulated_rig_two_plus_two_episodes_closed_loop_no_worse(tmp_path):
     report = (out / "report.md").read_text()
     assert "Table I" in report and "Table II" in report and "truth" in report
     assert (out / "build.yaml").is_file() and (out / "calibration" / "tag_calibration.yaml").is_file()
-    assert len(list(bags.glob("*.mcap"))) == 1
+    (bag,) = bags.iterdir()  # one bag directory, finished: metadata.yaml beside its MCAP file
+    assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml", f"{bag.name}_0.mcap"]

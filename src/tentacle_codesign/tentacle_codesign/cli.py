@@ -7,6 +7,8 @@
     tentacle-codesign evaluate --design YAML --policy POLICY.pt [--episodes N] [--seed S]
                                [--out DIR] [--json]
     tentacle-codesign export RUN_DIR --name NAME [--pitch MM_PER_TURN] [--root DIR] [--force]
+    tentacle-codesign finetune --policy DIR --design identified.yaml --run-dir DIR --name NAME
+                               [--root DIR] [--budget STEPS] [--uncertainty-scale K] [--threads T]
     tentacle-codesign cmaes --config FILE --run-dir DIR [--threads T]
     tentacle-codesign experiment e2 --config FILE --run-dir DIR [--method direct|morph] [--threads T]
     tentacle-codesign experiment e1 --config FILE --run-dir DIR [--jobs J]
@@ -98,6 +100,21 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--ray", metavar="ADDRESS", help="e1: run the sweep as tasks on the Ray cluster at ADDRESS "
                    "(e.g. 10.0.0.5:6379, or auto) instead of local processes; results land in --run-dir alike")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+
+    p = sub.add_parser("finetune", help="continue an exported policy's training on an identified build")
+    p.add_argument("--policy", required=True, type=Path, help="exported policy directory (config/policies/NAME)")
+    p.add_argument("--design", required=True, type=Path, help="identified.yaml written by `identify`")
+    p.add_argument("--run-dir", required=True, type=Path, help="output directory of the run")
+    p.add_argument("--name", required=True, help="export name of the re-tuned policy")
+    p.add_argument("--root", type=Path, default=None, help="directory to export config/ into (default: --run-dir)")
+    p.add_argument("--budget", type=int, default=300_000, help="environment steps (default 300k)")
+    p.add_argument("--uncertainty-scale", type=float, default=3.0,
+                   help="build noise = this × the identified uncertainty (default 3)")
+    p.add_argument("--seed", type=int, help="training seed (default: the policy's)")
+    p.add_argument("--init-winch-noise", type=float, help="start-state noise, rad (default: the policy's)")
+    p.add_argument("--refine-steps", type=int, default=200,
+                   help="exact-gradient refinement steps of the actor after PPO (default 200; 0: none)")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: reproducible)")
     return parser
 
 
@@ -164,6 +181,20 @@ def _evaluate(args) -> int:
     return 0
 
 
+def _finetune(args) -> int:
+    from .finetune import finetune
+    torch.set_num_threads(args.threads)
+    policy = args.policy
+    if not policy.exists() and (Path("config") / "policies" / str(policy)).exists():
+        policy = Path("config") / "policies" / str(policy)  # a shipped policy by name
+    paths = finetune(policy, args.design, args.run_dir, args.name, args.root or args.run_dir, args.budget,
+                     args.uncertainty_scale, args.seed, args.init_winch_noise,
+                     args.refine_steps, log=lambda s: print(s, flush=True))
+    for kind in ("design", "policy", "metadata"):
+        print(f"{kind}: {paths[kind]}")
+    return 0
+
+
 def _export(args) -> int:
     from .export import export_run
     paths = export_run(args.run_dir, args.name, args.root, args.pitch, force=args.force)
@@ -198,7 +229,7 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
         return {"train": _train, "evaluate": _evaluate, "export": _export,
-                "experiment": _experiment, "cmaes": _cmaes}[args.command](args)
+                "experiment": _experiment, "cmaes": _cmaes, "finetune": _finetune}[args.command](args)
     except (ValueError, DesignError, FileNotFoundError, IsADirectoryError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2

@@ -1,8 +1,21 @@
-"""The driver's configuration file (``config/driver/xm430_rig.yaml``): load, check, save zeros.
+"""The driver's configuration file (``config/driver/xm430_rig.yaml``): find, load, check,
+and the homing override (the zero offsets ``~/home`` measured).
 
 Units: SI (rad, rad/s, rad/s^2, A, s) except where a field says ticks (encoder counts,
 4096 a turn) or µs. The winch limits are not here: they come from the design file named
 by ``design`` (its ``winch_limits``), the one source the sim and the driver share.
+
+Finding files (:func:`resolve`, :func:`resolve_design`): :func:`tentacle_model.paths.resolve_input`,
+i.e. a relative path from the working directory, then from the share directory that ships
+it (``tentacle_driver`` for the config, ``tentacle_model`` for its ``design``).
+
+Homing never edits the config (after an install it is in a read-only share directory):
+:func:`save_homing` writes the zero offsets to :func:`homing_file`,
+``$TENTAMORPH_HOME/driver/<config stem>.homing.yaml`` (default
+``${ROS_HOME:-~/.ros}/tentamorph/driver/``), and :func:`load_homed` reads the config with
+that file on top. Precedence, lowest first: the config file, the homing file's
+``zero_offset`` values, the driver node's ``port`` / ``baudrate`` / ``design_file``
+parameters. Delete the homing file to go back to the config's zero offsets.
 """
 from __future__ import annotations
 
@@ -13,6 +26,7 @@ from pathlib import Path
 
 import yaml
 
+from tentacle_model.paths import DESIGNS, DRIVER, InputNotFoundError, resolve_input, user_output_dir
 from tentacle_model.yamlfile import yaml_error_text
 
 from . import control_table as ct
@@ -218,3 +232,76 @@ def save_zero_offsets(path: str | Path, offsets) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(new_text, encoding="utf-8")
     tmp.replace(path)
+
+
+DEFAULT_CONFIG = "config/driver/xm430_rig.yaml"  # shipped in the tentacle_driver share
+
+
+def resolve(value: str | Path, field: str = "config") -> Path:
+    """The driver config file ``value`` names (module docstring); ConfigError naming ``field``."""
+    try:
+        return resolve_input(value, *DRIVER, field=field, accept=Path.is_file)
+    except InputNotFoundError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def resolve_design(value: str | Path, field: str = "design") -> Path:
+    """The design file a config's ``design`` (or a ``design_file`` parameter) names."""
+    try:
+        return resolve_input(value, *DESIGNS, field=field, accept=Path.is_file)
+    except InputNotFoundError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def homing_file(config_path: str | Path) -> Path:
+    """Where the zero offsets homed for the config ``config_path`` are kept (module docstring)."""
+    return user_output_dir("driver") / f"{Path(config_path).stem}.homing.yaml"
+
+
+def save_homing(config_path: str | Path, cfg: DriverConfig, offsets) -> Path:
+    """Write ``offsets`` (ticks, winch order of ``cfg``) to :func:`homing_file`; returns its path."""
+    offsets = [int(z) for z in offsets]
+    if len(offsets) != cfg.num_winches:
+        raise ConfigError(f"zero_offset: need {cfg.num_winches} values, got {len(offsets)}")
+    path = homing_file(config_path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = {"config": str(config_path),
+            "winches": [{"id": w.servo_id, "zero_offset": z} for w, z in zip(cfg.winches, offsets)]}
+    text = ("# Zero offsets (ticks at theta_A = 0: tendons just taut, chain straight) written by the\n"
+            "# driver's ~/home; loaded on top of the config named below. Delete to use the config's.\n"
+            + yaml.safe_dump(data, sort_keys=False))
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+    return path
+
+
+def load_homed(config_path: str | Path) -> tuple[DriverConfig, Path | None]:
+    """The config at ``config_path`` with its homing file's zero offsets on top, and that
+    file's path (None when there is none). A homing file for other servo IDs is a ConfigError."""
+    cfg = load(config_path)
+    path = homing_file(config_path)
+    if not path.is_file():
+        return cfg, None
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"homing file {path}: cannot read: {exc}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"homing file {path}: {yaml_error_text(exc)}") from None
+    winches = data.get("winches") if isinstance(data, dict) else None
+    if not isinstance(winches, list) or not all(isinstance(w, dict) and set(w) == {"id", "zero_offset"}
+                                                for w in winches):
+        raise ConfigError(f"homing file {path}: winches: must be a list of {{id, zero_offset}}; "
+                          f"home again or delete the file")
+    ids = [w["id"] for w in winches]
+    if ids != cfg.ids:
+        raise ConfigError(f"homing file {path}: winches: servo IDs {ids} differ from the config's {cfg.ids} "
+                          f"({config_path}); home again or delete the file")
+    zeros = [_number(f"homing file {path}: winches[{k}].zero_offset", w["zero_offset"], int)
+             for k, w in enumerate(winches)]
+    for k, z in enumerate(zeros):
+        if abs(z) > ct.EXTENDED_POSITION_RANGE:
+            raise ConfigError(f"homing file {path}: winches[{k}].zero_offset: must be within "
+                              f"+-{ct.EXTENDED_POSITION_RANGE} ticks, got {z}")
+    return cfg.with_zero_offsets(zeros), path

@@ -30,7 +30,8 @@ from concurrent.futures import Future
 import numpy as np
 from dynamixel_sdk import (COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PacketHandler, PortHandler)
 
-from tentacle_model.contract import CommandError, clamp_to_limits, parse_winch_command, winch_names
+from tentacle_model.commands import CommandError, clamp_to_limits, parse_winch_command
+from tentacle_model.names import winch_names
 
 from . import control_table as ct
 from . import safety
@@ -45,6 +46,7 @@ BLOCK_LENGTH = sum(ct.BY_NAME[n].size for n in BLOCK_ITEMS)
 OK, WARN, ERROR = 0, 1, 2
 REBOOT_WAIT_S = 0.2  # s before the first ping after REBOOT
 SETUP_ATTEMPTS = 3
+STALE_REPLY_WAIT_S = 0.05  # s before a second ping when the first named another model
 PORT_RETRY_S = 0.25  # s between attempts to reopen a lost port (at most reconnect_period_s)
 REOPEN_FAST_RETRY_S = 2.0  # for this long after reopening, silent servos are pinged every PORT_RETRY_S
 
@@ -176,6 +178,59 @@ class DriverCore:
 
     def open(self):
         """Open the port and set up every servo; a missing servo is offline, not fatal."""
+        self._open_and_set_up(torque=True)
+        if not any(s.online for s in self.servos) and not self.port_problem:
+            self.log("error", "no servo answered at start-up; retrying every "
+                              f"{self.config.reconnect_period} s")
+
+    def configure(self):
+        """Open the port and set up every servo with its torque off (a lifecycle node's configure).
+
+        Raises :class:`DriverError` (the port closed again) when the port cannot be opened or
+        fails during the set-up, when a servo is of another model, or when no servo answers;
+        a servo that does not answer while another does is offline, pinged again once the
+        control loop runs. :meth:`enable` then holds and enables them.
+        """
+        try:
+            self._open_and_set_up(torque=False)
+            if self.port_problem:
+                raise DriverError(self.port_problem)
+            if not any(s.online for s in self.servos):
+                raise DriverError("no servo answered: " + "; ".join(
+                    f"ID {s.servo_id}: {s.problem}" for s in self.servos))
+        except DriverError:
+            self.close()
+            raise
+
+    def enable(self):
+        """Hold every configured servo where it is now and enable its torque (lifecycle activate).
+
+        Raises :class:`DriverError` when the port is lost (it is then closed).
+        """
+        if self.port is None or self.port_problem:
+            raise DriverError(self.port_problem or "port: not open (configure first)")
+        self._release_port()
+        try:
+            for k, s in enumerate(self.servos):
+                if not s.online or s.hardware_error:
+                    continue
+                block = self._read_block(s)  # where it is now: it may have moved since configure
+                if block is not None:
+                    self._apply_block(s, block)
+                try:
+                    self._hold_and_enable(s, k)
+                except _ServoFault as fault:  # offline: the loop's reconnect sets it up again
+                    s.online = False
+                    s.problem = f"enabling torque failed: {fault}"
+                    self.log("warn", f"{s.name} (ID {s.servo_id}): {s.problem}")
+        except PORT_ERRORS as exc:
+            self._port_lost(exc, self.clock())
+            problem = self.port_problem
+            self.close()
+            raise DriverError(problem) from None
+        self._choose_read()
+
+    def _open_and_set_up(self, torque: bool):
         try:
             self._open_port()
         except _PortFault as exc:
@@ -183,13 +238,10 @@ class DriverCore:
         try:
             for s in self.servos:
                 for _ in range(SETUP_ATTEMPTS):  # one lost reply must not cost a servo its start
-                    if self._set_up(s, self.clock()) or s.hardware_error:
+                    if self._set_up(s, self.clock(), torque) or s.hardware_error:
                         break
         except PORT_ERRORS as exc:  # gone already: the cycle reopens it
             self._port_lost(exc, self.clock())
-        if not any(s.online for s in self.servos) and not self.port_problem:
-            self.log("error", "no servo answered at start-up; retrying every "
-                              f"{self.config.reconnect_period} s")
         self._choose_read()
 
     def _open_port(self):
@@ -268,12 +320,18 @@ class DriverCore:
                      4: self.packet.write4ByteTxRx}[it.size]
             self._check(s, f"write {name} = {value}", write(self.port, s.servo_id, it.address, value))
 
-    def _set_up(self, s: ServoState, now: float) -> bool:
-        """Ping, check the model, configure with torque off, hold, enable torque."""
+    def _set_up(self, s: ServoState, now: float, torque: bool = True) -> bool:
+        """Ping, check the model, configure with torque off, then (``torque``) hold and enable torque."""
         s.last_attempt = now
         cfg = self.config
         try:
             model = self._check(s, "ping", self.packet.ping(self.port, s.servo_id))
+            if model != self.spec.model_number:
+                # a reply that came after its timeout is read as the next packet's (a ping after a
+                # failed attempt): let it arrive -- the SDK flushes the input before each packet --
+                # and ask again before calling the servo another model
+                time.sleep(STALE_REPLY_WAIT_S)
+                model = self._check(s, "ping", self.packet.ping(self.port, s.servo_id))
             if model != self.spec.model_number:
                 raise DriverError(f"servo ID {s.servo_id}: model number {model}, but the config says "
                                   f"{cfg.model} ({self.spec.model_number})")
@@ -304,16 +362,25 @@ class DriverCore:
                 s.problem = "hardware error: " + ct.describe_hardware_error(s.hardware_error)
                 self.log("error", f"{s.name} (ID {s.servo_id}): {s.problem}; call ~/reboot to clear it")
                 return False
-            # hold where it is (clamped into the limits: no goal leaves unclamped)
-            hold_angle, _ = clamp_to_limits([s.position], self.limits[[self.servos.index(s)]])
-            goal = self._goal_raw(s, float(hold_angle[0]))
-            self._check(s, "goal position", self.packet.write4ByteTxRx(self.port, s.servo_id, 116, goal & 0xFFFFFFFF))
-            self._check(s, "torque on", self.packet.write1ByteTxRx(self.port, s.servo_id, 64, 1))
+            if not torque:
+                s.online, s.failures, s.problem = True, 0, ""
+                self.log("info", f"{s.name} (ID {s.servo_id}): set up with torque off, firmware "
+                                 f"v{s.firmware}, θ_A = {s.position:+.3f} rad")
+                return True
+            return self._hold_and_enable(s, self.servos.index(s))
         except _ServoFault as fault:
             s.online = False
             s.problem = f"set-up failed: {fault}"
             self.log("warn", f"{s.name} (ID {s.servo_id}): {s.problem}")
             return False
+
+    def _hold_and_enable(self, s: ServoState, k: int) -> bool:
+        """Goal = where it is (clamped into the limits: no goal leaves unclamped), then torque on;
+        raises :class:`_ServoFault`."""
+        hold_angle, _ = clamp_to_limits([s.position], self.limits[[k]])
+        goal = self._goal_raw(s, float(hold_angle[0]))
+        self._check(s, "goal position", self.packet.write4ByteTxRx(self.port, s.servo_id, 116, goal & 0xFFFFFFFF))
+        self._check(s, "torque on", self.packet.write1ByteTxRx(self.port, s.servo_id, 64, 1))
         s.online = True
         s.failures = 0
         s.problem = ""
@@ -322,7 +389,7 @@ class DriverCore:
         s.resume_after = self.clock()
         s.resume_ticks = s.goal_ticks  # in ticks: homing may change the zero meanwhile
         if self._hold is not None:
-            self._hold[self.servos.index(s)] = np.nan  # back: hold where it is now
+            self._hold[k] = np.nan  # back: hold where it is now
         if s.lost_at is None:
             self.log("info", f"{s.name} (ID {s.servo_id}): ready, firmware v{s.firmware}, θ_A = {s.position:+.3f} rad")
         else:
@@ -336,7 +403,7 @@ class DriverCore:
     # -- commands --------------------------------------------------------------------------
 
     def set_command(self, names, positions, now: float | None = None) -> str:
-        """Validate and clamp a command (raises :class:`tentacle_model.contract.CommandError`); returns a
+        """Validate and clamp a command (raises :class:`tentacle_model.commands.CommandError`); returns a
         warning text when it was clamped, else ''."""
         now = self.clock() if now is None else now
         try:
@@ -608,6 +675,16 @@ class DriverCore:
 
     def shutdown(self):
         """Leave the servos per ``on_shutdown``: holding (torque on) or torque off; close."""
+        self.park()
+        self.close()
+
+    def close(self):
+        """Close the port, telling the servos nothing (they keep their torque and goal)."""
+        _close_quietly(self.port)
+        self.port = None
+
+    def park(self):
+        """Leave the servos per ``on_shutdown``: holding where they are (torque on) or torque off."""
         if self.port is None:
             return
         self._release_port()
@@ -625,8 +702,6 @@ class DriverCore:
                     self.packet.write4ByteTxRx(self.port, s.servo_id, 116, self._goal_raw(s, hold) & 0xFFFFFFFF)
         except PORT_ERRORS as exc:  # gone: nothing more can be told to the servos
             self.log("warn", f"shutdown: port error: {_error_text(exc)}")
-        _close_quietly(self.port)
-        self.port = None
 
     # -- diagnostics -----------------------------------------------------------------------
 

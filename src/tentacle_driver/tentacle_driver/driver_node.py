@@ -1,4 +1,4 @@
-"""``ros2 run tentacle_driver driver_node``: the winch servos on the ROS graph.
+"""``ros2 run tentacle_driver driver_node``: the winch servos on the ROS graph, a lifecycle node.
 
 Subscribes ``winch_commands`` and publishes ``winch_states`` (contract names, types and
 QoS) and ``/diagnostics``; the bus work runs in :class:`~tentacle_driver.driver_core.ControlLoop`.
@@ -7,36 +7,69 @@ It also publishes the design it drives, once at start, on the latched contract t
 rig's graph has a design publisher as the sim's has.
 
 Parameters:
-    config (string): driver YAML, default ``config/driver/xm430_rig.yaml`` (relative to
-        the working directory); homing writes its zero offsets into this file.
+    config (string): driver YAML, default ``config/driver/xm430_rig.yaml`` (a relative path
+        from the working directory, then from the tentacle_driver share); the zero offsets of
+        its homing file, if any, apply on top (:mod:`tentacle_driver.config`).
     port (string): serial port, overrides the file's ``port`` ('' keeps it).
     baudrate (int): overrides the file's ``baudrate`` (0 keeps it).
     diagnostics_period_s (double): how often ``/diagnostics`` is published, s.
     design_file (string): design YAML, overrides the file's ``design`` ('' keeps it): its
         winch limits are the driver's clamp, and it is what ``design`` publishes.
+    autostart (bool): configure and activate in the constructor (default true), so that
+        ``ros2 run`` drives at once; if either fails the node exits with code 1 saying why.
+    All are read-only (read once, when the node is constructed).
+
+Lifecycle (rclpy LifecycleNode: ``~/change_state``, ``~/get_state``, ``~/transition_event``):
+
+    unconfigured  port closed.
+    configure     opens the port, pings every servo, checks its model and writes its set-up
+                  with torque off (:meth:`DriverCore.configure`) -> inactive.
+    inactive      port open, torque off (or as deactivate left it), winch_commands ignored,
+                  no winch_states; ~/home and ~/reboot refuse.
+    activate      each servo holds where it is now, torque on, the control loop runs -> active.
+    deactivate    loop stopped, servos left per the config's ``on_shutdown`` (hold: torque on
+                  at the present position; disable: torque off) -> inactive.
+    cleanup       port closed -> unconfigured (homing's new zero offsets are kept).
+    shutdown      from any state: loop stopped, servos left per ``on_shutdown``, port closed.
+
+A transition that fails (the port cannot be opened or is lost, no servo answers, a servo of
+another model) goes to error processing: loop stopped, servos left per ``on_shutdown`` where
+the port still works, port closed, an error logged and shown on ``/diagnostics`` (status
+``driver_node: lifecycle``, ERROR, until a configure succeeds), then unconfigured, so a
+later configure can recover. While active, a lost port or a silent servo is recovered in
+place by the control loop (README: bus lost and back): that is not a transition.
+
+Publishers are plain ones, not lifecycle publishers: ``winch_states`` is published only by
+the control loop, which runs only while active; ``/diagnostics`` must go out in every state
+(it carries the error of error processing); the latched ``design`` is the node's
+configuration, known from its construction.
 
 Services (std_srvs/srv/Trigger): ``~/home`` records the present positions as the zero
-offsets (θ_A = 0: tendons just taut, chain straight) and writes them into the config
-file; ``~/reboot`` reboots every servo with a hardware error or not answering, which
-then comes back through the reconnect logic.
+offsets (θ_A = 0: tendons just taut, chain straight) and writes them to the config's
+homing file (``$TENTAMORPH_HOME/driver/<config stem>.homing.yaml``, never the config
+itself); ``~/reboot`` reboots every servo with a hardware error or not answering, which
+then comes back through the reconnect logic. Both need the node active.
 """
 from __future__ import annotations
 
 import sys
 import threading
+import time
 from pathlib import Path
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from tentacle_interfaces.msg import TendonDesign as TendonDesignMsg
 from tentacle_model import DesignError, TendonDesign
-from tentacle_model.contract import CommandError, qos_profile
-from tentacle_model.node_main import spin_node
-from tentacle_model.ros_convert import design_to_msg
+from tentacle_interfaces.contract import qos_profile
+from tentacle_model.commands import CommandError
+from tentacle_model.ros.node_main import spin_node
+from tentacle_model.ros.params import ParameterError, declare
+from tentacle_model.ros.convert import design_to_msg
 
 from . import config as driver_config
 from .driver_core import ControlLoop, DriverCore, DriverError
@@ -44,19 +77,30 @@ from .driver_core import ControlLoop, DriverCore, DriverError
 _LEVELS = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}
 
 
-class DriverNode(Node):
+class DriverNode(LifecycleNode):
     def __init__(self):
         super().__init__("driver_node")
-        self.config_path = Path(self.declare_parameter("config", "config/driver/xm430_rig.yaml").value)
-        port = self.declare_parameter("port", "").value
-        baudrate = self.declare_parameter("baudrate", 0).value
-        period = self.declare_parameter("diagnostics_period_s", 1.0).value
-        design_file = self.declare_parameter("design_file", "").value
-        if not period > 0:
-            raise DriverError(f"diagnostics_period_s: must be > 0, got {period}")
-        cfg = driver_config.load(self.config_path).with_overrides(port=port, baudrate=baudrate)
+        self.config_path = driver_config.resolve(declare(self, "config", driver_config.DEFAULT_CONFIG, (
+            "driver YAML: port, baud rate, servo IDs, zero offsets, safety; relative: working "
+            "directory, then the tentacle_driver share; its homing file's zero offsets apply on top")))
+        port = declare(self, "port", "", "serial port (device or link), overrides the config's ('' keeps it)")
+        baudrate = declare(self, "baudrate", 0, "bus baud rate, overrides the config's (0 keeps it)",
+                           unit="bit/s", minimum=0, maximum=10_500_000)
+        period = declare(self, "diagnostics_period_s", 1.0, "period of /diagnostics", unit="s",
+                         positive=True, maximum=3600.0)
+        design_file = declare(self, "design_file", "", (
+            "design YAML, overrides the config's design ('' keeps it): its winch limits are the "
+            "clamp, and it is what the design topic publishes"))
+        autostart = declare(self, "autostart", True, (
+            "configure and activate at construction (false: stay unconfigured until a lifecycle "
+            "change_state)"))
+        cfg, homed = driver_config.load_homed(self.config_path)
+        if homed:
+            self.get_logger().info(f"zero offsets {[w.zero_offset for w in cfg.winches]} ticks from {homed}")
+        cfg = cfg.with_overrides(port=port, baudrate=baudrate)
         driver_config._check(cfg)
-        design_path = design_file or cfg.design
+        design_path = driver_config.resolve_design(design_file or cfg.design,
+                                                   "design_file" if design_file else "design")
         try:
             design = TendonDesign.from_yaml(design_path)
         except (OSError, DesignError) as exc:
@@ -65,8 +109,10 @@ class DriverNode(Node):
         if design.num_winches != cfg.num_winches:
             raise DriverError(f"winches: the config has {cfg.num_winches} servos but the design "
                               f"{design_path} has {design.num_winches} winches")
-        self.core = DriverCore(cfg, design.winch_limits, log=self._log)
-        self.core.open()
+        self.cfg, self.limits = cfg, design.winch_limits
+        self.core: DriverCore | None = None   # exists from configure to cleanup (port open)
+        self.loop: ControlLoop | None = None  # runs while active
+        self._error = ""                      # why the last transition failed, until a configure succeeds
         self.states_pub = self.create_publisher(JointState, "winch_states", qos_profile("winch_states"))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos_profile("/diagnostics"))
         self.design_pub = self.create_publisher(TendonDesignMsg, "design", qos_profile("design"))
@@ -77,10 +123,88 @@ class DriverNode(Node):
         self._levels = None
         self._diag_lock = threading.Lock()
         self.create_timer(period, self.publish_diagnostics)
+        if not autostart:
+            self.get_logger().info(f"unconfigured: waiting for a configure ({self.get_fully_qualified_name()}"
+                                   "/change_state)")
+            return
+        for transition in (self.trigger_configure, self.trigger_activate):
+            if transition() != TransitionCallbackReturn.SUCCESS:
+                raise DriverError(self._error)  # a driver that cannot start exits 1, saying why
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        return self._transition("configure", self._configure)
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        return self._transition("activate", self._activate)
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        return self._transition("deactivate", self._deactivate)
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        return self._transition("cleanup", self._cleanup)
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        return self._transition("shutdown", self._release)
+
+    def on_error(self, state) -> TransitionCallbackReturn:
+        """Error processing: stop, leave the servos per on_shutdown, close the port -> unconfigured."""
+        self._release()
+        self.get_logger().error(f"error processing: {self._error}; port closed, unconfigured "
+                                "(a configure tries again)")
+        self.publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _transition(self, what: str, step) -> TransitionCallbackReturn:
+        try:
+            step()
+        except Exception as exc:  # rclpy turns it into ERROR without a word: say why
+            why = str(exc) if isinstance(exc, DriverError) else repr(exc)
+            self._error = f"{what} failed at {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}: {why}"
+            self.get_logger().error(self._error)
+            return TransitionCallbackReturn.ERROR
+        self.publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _configure(self):
+        core = DriverCore(self.cfg, self.limits, log=self._log)
+        core.configure()
+        self.core, self._error = core, ""
+        self.get_logger().info(f"configured: {self.cfg.ids} on {self.cfg.port}, torque off")
+
+    def _activate(self):
+        self.core.enable()
         self.loop = ControlLoop(self.core, self.on_cycle)
         self.loop.start()
+        cfg = self.cfg
         self.get_logger().info(f"driving {cfg.ids} on {cfg.port} at {cfg.baudrate} bit/s, "
                                f"{cfg.rate_hz:g} Hz, {'fast ' if self.core.use_fast_read else ''}sync read")
+
+    def _deactivate(self):
+        self.loop.stop()
+        self.loop = None
+        self.core.park()
+        self.get_logger().info(f"inactive: servos left per on_shutdown = {self.cfg.on_shutdown}; "
+                               "winch_commands ignored")
+
+    def _cleanup(self):
+        self.cfg = self.core.config  # homing's zero offsets carry over to the next configure
+        self.core.close()
+        self.core = None
+        self.get_logger().info("unconfigured: port closed")
+
+    def _release(self):
+        """From any state: stop the loop, leave the servos per on_shutdown, close the port."""
+        if self.loop is not None:
+            self.loop.stop()
+            self.loop = None
+        if self.core is not None:
+            self.cfg = self.core.config
+            self.core.shutdown()
+            self.core = None
+
+    def _state(self) -> str:
+        return "unconfigured" if self.core is None else "inactive" if self.loop is None else "active"
 
     def _log(self, level: str, message: str):
         # one call site per severity: rclpy refuses a call site whose severity changes
@@ -94,6 +218,10 @@ class DriverNode(Node):
             self.get_logger().info(message)
 
     def on_command(self, msg: JointState):
+        if self.loop is None:  # not active: a command kept now would move the servos on activation
+            self.get_logger().warning(f"winch_commands ignored: the driver is {self._state()}",
+                                      throttle_duration_sec=1.0)
+            return
         try:
             warning = self.core.set_command(msg.name, msg.position)
         except CommandError as exc:
@@ -125,10 +253,11 @@ class DriverNode(Node):
 
     def publish_diagnostics(self):
         with self._diag_lock:
-            statuses = self.core.diagnostics()
+            statuses = self.core.diagnostics() if self.core is not None else []
             self._levels = [d["level"] for d in statuses]
             msg = DiagnosticArray()
             msg.header.stamp = self.get_clock().now().to_msg()
+            msg.status.append(self._lifecycle_status())
             for d in statuses:
                 msg.status.append(DiagnosticStatus(
                     level=_LEVELS[d["level"]], name=d["name"], message=d["message"],
@@ -136,20 +265,44 @@ class DriverNode(Node):
                     values=[KeyValue(key=k, value=v) for k, v in d["values"].items()]))
             self.diag_pub.publish(msg)
 
+    def _lifecycle_status(self) -> DiagnosticStatus:
+        state = self._state()
+        level = DiagnosticStatus.ERROR if self._error else DiagnosticStatus.OK if state == "active" \
+            else DiagnosticStatus.WARN
+        message = {"active": "active: driving the servos",
+                   "inactive": "inactive: port open, servos left per on_shutdown, commands ignored",
+                   "unconfigured": "unconfigured: port closed"}[state]
+        return DiagnosticStatus(
+            level=level, name=f"{self.get_name()}: lifecycle", hardware_id=self.cfg.port,
+            message=f"{message}; {self._error}" if self._error else message,
+            values=[KeyValue(key="state", value=state), KeyValue(key="last_error", value=self._error or "none")])
+
+    def _refuse_unless_active(self, service: str, response) -> bool:
+        if self.loop is not None:
+            return False
+        response.success = False
+        response.message = f"{service} needs the driver active; it is {self._state()}"
+        self.get_logger().warning(response.message)
+        return True
+
     def on_home(self, _request, response):
+        if self._refuse_unless_active("~/home", response):
+            return response
         try:
             zeros = self.loop.call(self.core.home)
-            driver_config.save_zero_offsets(self.config_path, zeros)
+            written = driver_config.save_homing(self.config_path, self.core.config, zeros)
         except (DriverError, driver_config.ConfigError, OSError, TimeoutError) as exc:
             response.success, response.message = False, f"homing failed: {exc}"
             self.get_logger().error(response.message)
             return response
         response.success = True
-        response.message = f"zero offsets {zeros} ticks written to {self.config_path}"
+        response.message = f"zero offsets {zeros} ticks written to {written}"
         self.get_logger().info(response.message)
         return response
 
     def on_reboot(self, _request, response):
+        if self._refuse_unless_active("~/reboot", response):
+            return response
         try:
             response.message = self.loop.call(self.core.reboot_faulted)
             response.success = True
@@ -159,13 +312,15 @@ class DriverNode(Node):
         return response
 
     def close(self):
-        self.loop.stop()
-        self.core.shutdown()
-        print(f"driver_node: stopped; servos left per on_shutdown = {self.core.config.on_shutdown}", flush=True)
+        state = self._state()
+        self._release()
+        left = "the port was closed already" if state == "unconfigured" else \
+            f"servos left per on_shutdown = {self.cfg.on_shutdown}"
+        print(f"driver_node: stopped ({state}); {left}", flush=True)
 
 
 def main(args=None):
-    return spin_node(DriverNode, "driver_node", (DriverError, driver_config.ConfigError), args)
+    return spin_node(DriverNode, "driver_node", (DriverError, driver_config.ConfigError, ParameterError), args)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,10 @@ Prints ``bus_emulator: port <path>`` once the pty is open; point the driver at i
 (``--ros-args -p name:=value``):
 
     config (string): driver YAML whose servo IDs, model, baud rate, zero offsets,
-        directions and design are emulated (default ``config/driver/xm430_rig.yaml``).
+        directions and design are emulated (default ``config/driver/xm430_rig.yaml``; the
+        driver's homing file is not applied: the emulated servos are the hardware). Every file
+        parameter: a relative path from the working directory, then from the share directory
+        that ships it (:func:`tentacle_model.paths.resolve_input`).
     baudrate (int): the servos' baud rate, overrides the config's (0 keeps it).
     firmware_version (int): below 45 the servos have no Fast Sync Read (default 48).
     load_model (bool): present current from the design's tendon tensions (default true).
@@ -49,8 +52,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from tentacle_model import DesignError, TendonDesign, solve
-from tentacle_model.contract import joint_names, qos_profile
-from tentacle_model.node_main import spin_node
+from tentacle_interfaces.contract import qos_profile
+from tentacle_model.names import joint_names
+from tentacle_model.paths import EMULATION, resolve_input
+from tentacle_model.ros.node_main import spin_node
+from tentacle_model.ros.params import declare
 
 from . import config as driver_config
 from .emulator import BusEmulator
@@ -69,22 +75,33 @@ def _design(param: str, path: str) -> TendonDesign:
 class BusEmulatorNode(Node):
     def __init__(self):
         super().__init__("bus_emulator")
-        cfg = driver_config.load(self.declare_parameter("config", "config/driver/xm430_rig.yaml").value)
-        baudrate = self.declare_parameter("baudrate", 0).value or cfg.baudrate
-        firmware = self.declare_parameter("firmware_version", 48).value
-        use_load = self.declare_parameter("load_model", True).value
-        self.link = self.declare_parameter("link", "").value
-        boot = self.declare_parameter("boot_time_s", 0.05).value
-        faults = list(self.declare_parameter("faults", [""]).value)
-        seed = self.declare_parameter("seed", 0).value
-        design_file = self.declare_parameter("design_file", "").value
-        build_file = self.declare_parameter("build_file", "").value
-        chain_file = self.declare_parameter("physical_chain", "").value
-        truth_rate = self.declare_parameter("truth_rate_hz", 100.0).value
-        if not (isinstance(truth_rate, (int, float)) and 0 < truth_rate <= 1000):
-            raise ValueError(f"truth_rate_hz: must be a number in (0, 1000] Hz, got {truth_rate!r}")
+        config = declare(self, "config", driver_config.DEFAULT_CONFIG, (
+            "driver YAML whose servo IDs, model, baud rate, zero offsets, directions and design are emulated"))
+        cfg = driver_config.load(driver_config.resolve(config))
+        baudrate = declare(self, "baudrate", 0, "the servos' baud rate, overrides the config's (0 keeps it)",
+                           unit="bit/s", minimum=0, maximum=10_500_000) or cfg.baudrate
+        firmware = declare(self, "firmware_version", 48, "reported firmware version; below 45 no Fast Sync Read",
+                           minimum=0, maximum=255)
+        use_load = declare(self, "load_model", True, "present current from the design's tendon tensions")
+        self.link = declare(self, "link", "", "also make this path a symlink to the pty ('' for none)")
+        boot = declare(self, "boot_time_s", 0.05, "silence after REBOOT", unit="s", minimum=0.0, maximum=60.0)
+        faults = declare(self, "faults", [""], "fault commands applied at start, e.g. 'late 2 0.002' ('' = none)",
+                         item_type=str)
+        seed = declare(self, "seed", 0, "seed of the corruption faults", minimum=0)
+        design_file = declare(self, "design_file", "", "design YAML, overrides the config's design ('' keeps it)")
+        build_file = declare(self, "build_file", "", "design YAML of the true build ('' = the design itself)")
+        chain_file = declare(self, "physical_chain", "", (
+            "non-idealities YAML of the physical chain ('' = the ideal model of the build)"))
+        truth_rate = declare(self, "truth_rate_hz", 100.0, "rate of the true chain's steps and true_joint_states",
+                             unit="Hz", positive=True, maximum=1000.0)
+        # every file found from any directory (tentacle_model.paths). The servos are the config's
+        # alone: the driver's homing file is its knowledge of the hardware, not the hardware.
+        design_path = str(driver_config.resolve_design(design_file or cfg.design,
+                                                       "design_file" if design_file else "design"))
+        build_file = str(driver_config.resolve_design(build_file, "build_file")) if build_file else ""
+        chain_file = str(resolve_input(chain_file, *EMULATION, field="physical_chain")) if chain_file else ""
         zeros = {w.servo_id: w.zero_offset for w in cfg.winches}
-        design = _design("design_file" if design_file else "design", design_file or cfg.design)
+        design = _design("design_file" if design_file else "design", design_path)
         build = _design("build_file", build_file) if build_file else design
         if (build.num_winches, build.num_joints) != (design.num_winches, design.num_joints):
             raise ValueError(f"build_file: {build_file} has M={build.num_winches}, N={build.num_joints}; "
@@ -102,7 +119,7 @@ class BusEmulatorNode(Node):
             self.truth = self.chain_load
             # its own process: a step's milliseconds of numpy must not hold the GIL from the
             # bus thread, whose replies are timed to the wire
-            self.chain = ChainProcess(build_file or design_file or cfg.design, chain_file,
+            self.chain = ChainProcess(build_file or design_path, chain_file,
                                       build.num_joints, build.num_winches)
         else:
             self.chain_load = None

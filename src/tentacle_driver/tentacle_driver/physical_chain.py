@@ -133,6 +133,7 @@ import numpy as np
 import yaml
 
 from tentacle_model import DesignError, TendonDesign, solve
+from tentacle_model.paths import DESIGNS, resolve_inputs
 from tentacle_model.yamlfile import yaml_error_text
 
 __all__ = ["NonIdealityError", "Capstan", "JointFriction", "TendonStretch", "NonlinearBand", "Backlash",
@@ -1083,6 +1084,7 @@ def main(argv=None) -> int:
     b.add_argument("--pre-elongation-tol", type=float, default=2e-4, help="m, on every l_pre (default 2e-4)")
     args = parser.parse_args(argv)
     try:
+        resolve_inputs(vars(args), {"design": DESIGNS}, "--{}")  # a shipped design from any directory
         build = write_build(args.design, args.seed, args.out, args.radius_tol, args.length_tol,
                             args.pre_elongation_tol)
     except (OSError, ValueError) as exc:

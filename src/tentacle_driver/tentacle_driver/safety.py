@@ -1,7 +1,7 @@
 """The driver's safety rules and unit conversions as plain functions (no I/O, no ROS).
 
 What a valid ``winch_commands`` message is, and the clamp to the winch limits, are the
-contract's (:func:`tentacle_model.contract.parse_winch_command`, ``clamp_to_limits``),
+contract's (:func:`tentacle_model.commands.parse_winch_command`, ``clamp_to_limits``),
 shared with the sim node.
 
 Winch angle θ_A (rad) of a servo: θ_A = direction (ticks − zero_offset) 2π/4096, with

@@ -360,7 +360,7 @@ class Graph:
     def __init__(self, launch, ros, tmp_path, emulator_args=(), latency_ms=None):
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
-        from tentacle_model.contract import qos_profile
+        from tentacle_interfaces.contract import qos_profile
 
         self.JointState = JointState
         self.launch, self.ros = launch, ros

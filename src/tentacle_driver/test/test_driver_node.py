@@ -10,16 +10,18 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from tentacle_driver import config as driver_config
-from tentacle_model.contract import qos_profile
+from tentacle_interfaces.contract import qos_profile
 
 REPO = Path(__file__).resolve().parents[3]
 NS = "/tentacle"
 
 
-def test_driver_node_with_emulator(launch, ros, tmp_path):
+def test_driver_node_with_emulator(launch, ros, tmp_path, monkeypatch):
+    monkeypatch.setenv("TENTAMORPH_HOME", str(tmp_path / "home"))  # the homing file goes here (the nodes inherit it)
     cfg_path = tmp_path / "rig.yaml"
     cfg_path.write_text((REPO / "config/driver/xm430_rig.yaml").read_text())
     driver_config.save_zero_offsets(cfg_path, [300, 5000])
+    cfg_text = cfg_path.read_text()
     link = tmp_path / "bus"
     emulator = launch("tentacle_driver", "bus_emulator", "--ros-args", "-r", f"__ns:={NS}",
                       "-p", f"config:={cfg_path}", "-p", f"link:={link}")
@@ -90,8 +92,11 @@ def test_driver_node_with_emulator(launch, ros, tmp_path):
     future = home.call_async(Trigger.Request())
     ros.wait_for(future.done, 10, "the homing service")
     assert future.result().success, future.result().message
-    zeros = [w.zero_offset for w in driver_config.load(cfg_path).winches]
-    assert zeros != [300, 5000] and str(cfg_path) in future.result().message
+    homed, homing_file = driver_config.load_homed(cfg_path)
+    assert homing_file == tmp_path / "home" / "driver" / "rig.homing.yaml"
+    assert str(homing_file) in future.result().message
+    assert [w.zero_offset for w in homed.winches] != [300, 5000]
+    assert cfg_path.read_text() == cfg_text  # the config itself is never edited
     ros.wait_for(lambda: max(abs(latest("winch_1")), abs(latest("winch_2"))) < 2e-3, 10,
                  "winch angles ~0 after homing")
 

@@ -15,7 +15,7 @@ from tentacle_interfaces.msg import TendonDesign as TendonDesignMsg
 
 from tentacle_driver.physical_chain import NonIdealities, PhysicalChain, sample_build, write_build
 from tentacle_model import TendonDesign, solve
-from tentacle_model.contract import qos_profile
+from tentacle_interfaces.contract import qos_profile
 
 REPO = Path(__file__).resolve().parents[3]
 NS = "/tentacle"

@@ -1,5 +1,7 @@
-"""The generated interfaces import from the project's Python with no environment set up, and
-their .msg definitions are installed where schema readers (the recorder) find them."""
+"""The generated interfaces and the topic contract import from the project's Python with no
+environment set up, and their .msg definitions are installed where schema readers (the recorder)
+find them. (That the TendonDesign message mirrors the model's fields is tentacle_model's test:
+this package must not depend on the model.)"""
 import subprocess
 import sys
 from pathlib import Path
@@ -27,14 +29,15 @@ def test_definitions_are_installed_for_schema_readers():
     assert "geometry_msgs/Point goal" in (SHARE / "msg" / "Episode.msg").read_text()
 
 
-def test_design_fields_mirror_the_model():
-    from tentacle_interfaces.msg import TendonDesign
-
-    from tentacle_model import FIELDS
-
-    fields = TendonDesign.get_fields_and_field_types()
-    assert set(FIELDS) <= set(fields)
-    assert set(fields) - set(FIELDS) == {"name", "digest", "num_winches", "num_joints"}
+def test_contract_installs_with_the_messages_and_imports_no_ros():
+    # Installed next to the generated messages (CMakeLists.txt); importing it loads no rclpy.
+    code = ("import sys; from tentacle_interfaces import contract; "
+            "print(contract.TOPICS['design'].type, contract.TOPICS['design'].qos.latched, "
+            "'rclpy' in sys.modules, contract.qos_profile('design').depth)")
+    done = subprocess.run(["env", "-i", str(Path(sys.prefix) / "bin" / "python"), "-c", code],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["tentacle_interfaces/msg/TendonDesign", "True", "False", "1"]
 
 
 def test_episode_constants():

@@ -3,6 +3,7 @@
     tentacle-model solve DESIGN --winch A1 A2 ... [--json]
     tentacle-model plot DESIGN --out DIR [--winch A1 A2 ...]
     tentacle-model manifold-error DESIGN [--actions 100] [--max-iter 500] [--seed 0] [--json]
+    tentacle-model urdf DESIGN [--out FILE]
 
 DESIGN is a design YAML file (e.g. config/designs/paper_initial.yaml). Winch angles in
 rad; output in SI units (rad, m, N, J). Exit code 0 on success, 2 on a usage error, an
@@ -20,6 +21,7 @@ import numpy as np
 import yaml
 
 from .design import TendonDesign
+from .paths import DESIGNS, resolve_input
 from .equilibrium import solve
 from .kinematics import end_effector
 
@@ -49,6 +51,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-iter", type=int, default=500, help="SLSQP iterations (default 500)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
+
+    p = sub.add_parser("urdf", help="write the URDF robot model of the design")
+    p.add_argument("design", help="design YAML file")
+    p.add_argument("--out", type=Path, help="output file (default: standard output)")
     return parser
 
 
@@ -144,6 +150,19 @@ def _manifold_error(design: TendonDesign, args) -> int:
     return 0
 
 
+def _urdf(design: TendonDesign, args) -> int:
+    from .urdf import design_urdf
+
+    text = design_urdf(design)
+    if args.out is None:
+        sys.stdout.write(text)
+        return 0
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text, encoding="utf-8")
+    print(args.out)
+    return 0
+
+
 def main(argv=None) -> int:
     """Run the command line; returns the exit code (never raises for bad input)."""
     try:
@@ -151,8 +170,9 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # argparse already printed its usage message
         return int(exc.code) if isinstance(exc.code, int) else 2
     try:
-        design = TendonDesign.from_yaml(args.design)
-        return {"solve": _solve, "plot": _plot, "manifold-error": _manifold_error}[args.command](design, args)
+        design = TendonDesign.from_yaml(resolve_input(args.design, *DESIGNS, field="design"))  # from any directory
+        commands = {"solve": _solve, "plot": _plot, "manifold-error": _manifold_error, "urdf": _urdf}
+        return commands[args.command](design, args)
     except (OSError, yaml.YAMLError, ValueError) as exc:  # DesignError is a ValueError
         message = " ".join(str(exc).split())
         print(f"{PROG}: error: {message}", file=sys.stderr)

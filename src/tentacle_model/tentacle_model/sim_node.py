@@ -1,24 +1,25 @@
 """The simulated tentacle: a drop-in for the winch driver plus the camera.
 
 ``ros2 run tentacle_model sim_node --ros-args -r __ns:=/tentacle`` speaks the topic
-contract (:mod:`tentacle_model.contract`) exactly as the rig does: it takes
+contract (:mod:`tentacle_interfaces.contract`) exactly as the rig does: it takes
 ``winch_commands`` and publishes ``winch_states`` and ``joint_states`` (the driver's and the
 tracker's topics), ``end_effector`` and ``markers`` at ``publish_rate``, and the design
 it simulates on the latched ``design`` topic. The service ``set_design`` swaps the design
 while running (the paper's online hardware update).
 
-Physics (pure, :class:`SimTentacle`): each tick the winch angles θ_A move towards the
-last valid command, at most ``max_winch_speed`` × dt (0: at once, like an ideal servo);
-the joint angles θ_J are the exact equilibrium ``solve(design, θ_A)``. A winch commanded
-beyond what the chain can follow stalls where the model saturates
-(``effective_winch_angles``), as a real servo against a chain at its stops would.
+Physics (pure, :class:`tentacle_model.sim_chain.SimTentacle`): each tick the winch angles
+θ_A move towards the last valid command, at most ``max_winch_speed`` × dt (0: at once, like
+an ideal servo); the joint angles θ_J are the exact equilibrium ``solve(design, θ_A)``. A
+winch commanded beyond what the chain can follow stalls where the model saturates
+(``effective_winch_angles``), as a real servo against a chain at its stops would. This
+module is the ROS adapter around it.
 
 Parameters (read-only, validated at start; a bad one stops the node with a message
 naming it and exit code 1):
 
 * ``design_file`` (str): design YAML. Relative paths are looked up in the working
-  directory, then in this package's share directory, which installs a copy of the
-  workspace's ``config/designs``.
+  directory, then in this package's share directory, which installs the shipped
+  ``config/designs`` (:func:`tentacle_model.paths.resolve_input`).
   Default ``config/designs/paper_initial.yaml``.
 * ``publish_rate`` (Hz, > 0, <= 10000): rate of every state topic. Default 100.
 * ``max_winch_speed`` (rad/s, >= 0): servo speed limit, 0 = none. Default 0.
@@ -32,6 +33,10 @@ model. No state topic ever carries a non-finite number: a ``joint_states``,
 ``winch_states`` or ``end_effector`` message holding one is not published (an error naming
 the topic, at most one per second per topic, counts them). All callbacks run on one
 single-threaded executor, so a design swap never interleaves with a tick or a command.
+Frames (:mod:`tentacle_model.ros.chain_tf`): every tick also sends the noise-free chain on
+``/tf`` (base -> link_1 .. link_N -> tip, :mod:`tentacle_model.frames`), and the design's
+URDF (:mod:`tentacle_model.urdf`) is latched on ``robot_description``, again after each
+``set_design``.
 Another node publishing ``joint_states``,
 ``winch_states``, ``end_effector`` or ``design`` in the same namespace is logged as a
 warning naming the topic and that node (graph checked every 0.5 s), and its leaving too.
@@ -45,98 +50,30 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from geometry_msgs.msg import Point, PointStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
+from tentacle_interfaces import contract
 from tentacle_interfaces.msg import TendonDesign as TendonDesignMsg
 from tentacle_interfaces.srv import SetDesign
 from visualization_msgs.msg import Marker, MarkerArray
 
-from . import contract
+from .commands import CommandError
 from .design import DesignError, TendonDesign
-from .equilibrium import solve
-from .kinematics import forward_kinematics
-from .node_main import DropLog, all_finite, spin_node
-from .contract import CommandError, clamp_to_limits, parse_winch_command
-from .ros_convert import design_from_msg, design_to_msg
-from .topic_owner import TopicOwner
+from .frames import BASE_FRAME
+from .names import joint_names, winch_names
+from .paths import DESIGNS, InputNotFoundError, resolve_input
+from .ros.chain_tf import ChainTf
+from .ros.convert import design_from_msg, design_to_msg
+from .ros.node_main import DropLog, all_finite, spin_node
+from .ros.params import ParameterError, declare
+from .ros.topic_owner import TopicOwner
+from .sim_chain import SimTentacle, tendon_paths
 
 DEFAULT_DESIGN = "config/designs/paper_initial.yaml"
 MAX_RATE = 10000.0  # Hz: far beyond what an rclpy timer ticks (see bench/bench_sim_node.py)
 WARN_PERIOD = 1.0  # s between repeated warnings of one kind
 TAUT = 1e-9  # m: a tendon with less slack than this is drawn taut
-
-
-class ParameterError(ValueError):
-    """A node parameter out of its range; the message names the parameter."""
-
-
-class SimTentacle:
-    """The simulated hardware (no ROS): winches that follow commands, and the chain.
-
-    Args:
-        design: the hardware simulated.
-        max_winch_speed: servo speed limit, rad/s; 0 moves the winches at once.
-        winch_angles: (M,) starting winch angles θ_A, rad (default 0, the straight chain),
-            clipped to the design's winch limits.
-    """
-
-    def __init__(self, design: TendonDesign, max_winch_speed: float = 0.0, winch_angles=None):
-        self.design = design
-        self.max_winch_speed = max_winch_speed
-        start = np.zeros(design.num_winches) if winch_angles is None else np.asarray(winch_angles, float)
-        self.winch_angles, _ = clamp_to_limits(start, design.winch_limits)
-        self.target = self.winch_angles.copy()
-        self.winch_velocity = np.zeros(design.num_winches)
-        self._solved_for = ()  # winch angles (bytes) the current equilibrium holds for
-        self.solves = 0  # counts changes of the equilibrium
-        self._refresh()
-
-    def command(self, winch_angles: np.ndarray) -> None:
-        """Set the goal θ_A (M,), rad; it must already be checked and clamped."""
-        self.target = np.array(winch_angles, dtype=np.float64)
-
-    def advance(self, dt: float) -> None:
-        """Move the winches for dt s towards the goal and settle the chain."""
-        before = self.winch_angles
-        step = self.target - before
-        if self.max_winch_speed > 0:
-            step = np.clip(step, -self.max_winch_speed * dt, self.max_winch_speed * dt)
-        self.winch_angles = before + step
-        self._refresh()
-        self.winch_velocity = (self.winch_angles - before) / dt if dt > 0 else np.zeros_like(before)
-
-    def _refresh(self) -> None:
-        # Only a moved winch changes the equilibrium: a resting chain costs no solve.
-        key = self.winch_angles.tobytes()
-        if key in self._solved_for:
-            self.winch_angles = self.equilibrium.effective_winch_angles
-            return
-        self.equilibrium = solve(self.design, self.winch_angles)
-        # A saturated winch stalls: the servo cannot wind further than the chain gives.
-        self.winch_angles = np.asarray(self.equilibrium.effective_winch_angles)
-        self.points = forward_kinematics(self.equilibrium.joint_angles, self.design.link_lengths)
-        self.solves += 1
-        self._solved_for = (key, self.winch_angles.tobytes())
-
-    @property
-    def winch_torque(self) -> np.ndarray:
-        """(M,) tendon tension × winch radius R^A, N m."""
-        return np.asarray(self.equilibrium.tension) * self.design.winch_radii
-
-
-def tendon_paths(design: TendonDesign, joint_angles: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(M, N + 1, 2) display path of each flexion tendon in the base frame, m.
-
-    Tendon i leaves its winch behind the base and passes each joint j at R^F_ij to the
-    left (+y side) of the chain; the path is for drawing only.
-    """
-    heading = np.cumsum(joint_angles)
-    normal = np.stack([-np.sin(heading), np.cos(heading)], -1)  # (N, 2), left of link j
-    over = points[None, :-1, :] + design.flexion_radii[..., None] * normal[None]
-    start = np.stack([np.full(design.num_winches, -0.02), design.flexion_radii[:, 0]], -1)
-    return np.concatenate([start[:, None, :], over], 1)
 
 
 def _marker(header, ns, kind, color, size, points=0, id=0) -> Marker:
@@ -189,40 +126,32 @@ class ChainMarkers:
         return MarkerArray(markers=out)
 
 
-def resolve_design_file(value: str) -> Path:
-    """The design file a ``design_file`` parameter names (see the module docstring)."""
-    path = Path(value).expanduser()
-    if path.is_absolute() or path.exists():
-        return path
-    from ament_index_python.packages import get_package_share_directory
-
-    installed = Path(get_package_share_directory("tentacle_model")) / path
-    return installed if installed.exists() else path
-
-
 class SimNode(Node):
     """The ROS shell around :class:`SimTentacle`; raises ParameterError on a bad parameter."""
 
     def __init__(self):
         super().__init__("sim_node")
-        design_file = self._parameter("design_file", DEFAULT_DESIGN, "design YAML file")
-        if not isinstance(design_file, str) or not design_file:
+        design_file = declare(self, "design_file", DEFAULT_DESIGN, (
+            "design YAML file (working directory first, then the tentacle_model share)"))
+        if not design_file:
             raise ParameterError(f"design_file: must be a path to a design YAML file, got {design_file!r}")
-        path = resolve_design_file(design_file)
-        if not path.is_file():
-            raise ParameterError(f"design_file: no such file: {design_file} (looked in {Path.cwd()} "
-                                 f"and in the tentacle_model share directory)")
+        try:  # the module docstring's rule: tentacle_model.paths
+            path = resolve_input(design_file, *DESIGNS, field="design_file", accept=Path.is_file)
+        except InputNotFoundError as exc:
+            raise ParameterError(str(exc)) from None
         try:
             design = TendonDesign.from_yaml(path)
         except (DesignError, OSError, ValueError) as exc:
             raise ParameterError(f"design_file: {exc}") from None
-        self.publish_rate = self._number("publish_rate", 100.0, "Hz", positive=True, upper=MAX_RATE)
-        max_speed = self._number("max_winch_speed", 0.0, "rad/s, 0 = no limit")
-        self.angle_noise_std = self._number("angle_noise_std", 0.0, "rad")
-        self.position_noise_std = self._number("position_noise_std", 0.0, "m")
-        seed = self._parameter("seed", 0, "seed of the measurement noise")
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ParameterError(f"seed: must be an integer >= 0, got {seed!r}")
+        self.publish_rate = declare(self, "publish_rate", 100.0, "rate of the state topics", unit="Hz",
+                                    positive=True, maximum=MAX_RATE)
+        max_speed = declare(self, "max_winch_speed", 0.0, "winch speed limit (0 = no limit)", unit="rad/s",
+                            minimum=0.0)
+        self.angle_noise_std = declare(self, "angle_noise_std", 0.0, "noise of the published joint angles, "
+                                       "standard deviation", unit="rad", minimum=0.0)
+        self.position_noise_std = declare(self, "position_noise_std", 0.0, "noise of the published end "
+                                          "effector position, standard deviation", unit="m", minimum=0.0)
+        seed = declare(self, "seed", 0, "seed of the measurement noise", minimum=0)
         self.rng = np.random.default_rng(seed)
 
         self.sim = SimTentacle(design, max_speed)
@@ -234,7 +163,7 @@ class SimNode(Node):
         self._last_tick = None
         # Messages are rebuilt only when the state they show changes; every tick restamps
         # them through these shared headers (a 1 kHz tick has no time to spare).
-        self._header = Header(frame_id=contract.BASE_FRAME)
+        self._header = Header(frame_id=BASE_FRAME)
         self._joint_header = Header()
         self._shown = None
         self._js = JointState(header=self._joint_header)
@@ -246,6 +175,7 @@ class SimNode(Node):
         pub = {name: self.create_publisher(_msg_type(name), name, contract.qos_profile(name))
                for name in ("winch_states", "joint_states", "end_effector", "markers", "design")}
         self._pub = pub
+        self._tf = ChainTf(self)  # /tf of the noise-free chain, robot_description of the design
         # Another source of these in this namespace (a second sim, the camera) is warned about.
         self._owner = TopicOwner(self, ("joint_states", "winch_states", "end_effector", "design"))
         self.create_subscription(JointState, "winch_commands", self._on_command,
@@ -260,45 +190,27 @@ class SimNode(Node):
             f"max winch speed {max_speed:g} rad/s, noise {self.angle_noise_std:g} rad / "
             f"{self.position_noise_std:g} m")
 
-    # --- parameters -------------------------------------------------------------------
-    def _parameter(self, name, default, description):
-        # dynamic typing: `publish_rate:=100` (an integer) is as good as 100.0.
-        self.declare_parameter(name, default, ParameterDescriptor(
-            description=description, read_only=True, dynamic_typing=True))
-        return self.get_parameter(name).value
-
-    def _number(self, name, default, unit, positive=False, upper=math.inf) -> float:
-        value = self._parameter(name, default, unit)
-        rule = ("> 0" if positive else ">= 0") + (f" and <= {upper:g}" if upper < math.inf else "")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-                or value < 0 or (positive and value == 0) or value > upper:
-            raise ParameterError(f"{name}: must be a finite number {rule} ({unit}), got {value!r}")
-        return float(value)
-
     # --- callbacks --------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
-        design = self.sim.design
         try:
-            angles = parse_winch_command(msg.name, msg.position, design.num_winches)
+            angles, which = self.sim.command_message(msg.name, msg.position)
         except CommandError as exc:
             self._rejected += 1
             self.get_logger().warning(f"winch_commands rejected ({self._rejected} so far), the winches "
                                       f"keep their last goal: {exc}", throttle_duration_sec=WARN_PERIOD)
             return
-        clamped, which = clamp_to_limits(angles, design.winch_limits)
         if which:
-            names = [contract.winch_names(design.num_winches)[i] for i in which]
+            names = [winch_names(angles.size)[i] for i in which]
             self.get_logger().warning(
                 f"winch_commands: {names} beyond winch_limits, clamped: {angles[which].tolist()} -> "
-                f"{clamped[which].tolist()} rad", throttle_duration_sec=WARN_PERIOD)
-        self.sim.command(clamped)
+                f"{self.sim.target[which].tolist()} rad", throttle_duration_sec=WARN_PERIOD)
 
     def _on_goal(self, msg: PointStamped) -> None:
         p = msg.point
-        if msg.header.frame_id not in ("", contract.BASE_FRAME) or not all(
+        if msg.header.frame_id not in ("", BASE_FRAME) or not all(
                 math.isfinite(v) for v in (p.x, p.y, p.z)):
             self.get_logger().warning(f"goal ignored: must be finite and in frame "
-                                      f"'{contract.BASE_FRAME}', got frame {msg.header.frame_id!r} "
+                                      f"'{BASE_FRAME}', got frame {msg.header.frame_id!r} "
                                       f"({p.x}, {p.y}, {p.z})", throttle_duration_sec=WARN_PERIOD)
             return
         self.goal = msg
@@ -311,13 +223,7 @@ class SimNode(Node):
             response.message = f"design rejected, the old one stays in use: {exc}"
             self.get_logger().warning(f"set_design: {response.message}")
             return response
-        old = self.sim
-        same_winches = design.num_winches == old.design.num_winches
-        # Same winches: the servos stay where they are (within the new limits).
-        new = SimTentacle(design, old.max_winch_speed, old.winch_angles if same_winches else None)
-        if same_winches:
-            new.command(clamp_to_limits(old.target, design.winch_limits)[0])
-        self.sim = new
+        self.sim = self.sim.with_design(design)
         self.design_name = request.design.name
         self._chain_markers = ChainMarkers(design, self._header)
         self._clear_markers = True
@@ -330,6 +236,7 @@ class SimNode(Node):
 
     def _publish_design(self) -> None:
         self._pub["design"].publish(design_to_msg(self.sim.design, self.design_name))
+        self._tf.set_design(self.sim.design)
 
     def _tick(self) -> None:
         now = self.get_clock().now()
@@ -358,6 +265,7 @@ class SimNode(Node):
         self._publish_state("joint_states", self._js, self._js.position)
         self._publish_state("end_effector", self._ee, (p.x, p.y, p.z))
         self._pub["markers"].publish(self._markers)
+        self._tf.publish(stamp)
         self._clear_markers = False
 
     def _publish_state(self, topic: str, msg, *values) -> None:
@@ -369,13 +277,14 @@ class SimNode(Node):
     def _render(self, sim: SimTentacle) -> None:
         """Fill the state messages with the noise-free state of ``sim``."""
         n, m = sim.design.num_joints, sim.design.num_winches
-        self._js.name = contract.joint_names(n)
+        self._js.name = joint_names(n)
         self._js.position = np.asarray(sim.equilibrium.joint_angles).tolist()
-        self._ws.name = contract.winch_names(m)
+        self._ws.name = winch_names(m)
         self._ws.position = sim.winch_angles.tolist()
         self._ws.effort = sim.winch_torque.tolist()
         self._ee.point.x, self._ee.point.y = (float(v) for v in sim.points[-1])
         self._markers = self._chain_markers.message(sim, self.goal, self._clear_markers)
+        self._tf.update(sim.equilibrium.joint_angles)
 
 
 def _msg_type(topic: str):

@@ -4,7 +4,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from tentacle_model import contract
+from tentacle_interfaces import contract
+from tentacle_model.names import joint_names, winch_names
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -26,8 +27,8 @@ def test_names_are_relative_and_typed():
         assert name == "/diagnostics" or not name.startswith("/"), name
         pkg, kind, typ = topic.type.split("/")
         assert kind == "msg" and typ[0].isupper(), topic.type
-    assert contract.joint_names(3) == ["joint_1", "joint_2", "joint_3"]
-    assert contract.winch_names(2) == ["winch_1", "winch_2"]
+    assert joint_names(3) == ["joint_1", "joint_2", "joint_3"]
+    assert winch_names(2) == ["winch_1", "winch_2"]
 
 
 def test_readme_shows_the_contract():

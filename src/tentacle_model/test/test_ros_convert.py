@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from tentacle_model import DesignError
-from tentacle_model.contract import CommandError, clamp_to_limits, parse_winch_command
-from tentacle_model.ros_convert import design_from_msg, design_to_msg, joint_state, winch_command
+from tentacle_model.commands import CommandError, clamp_to_limits, parse_winch_command
+from tentacle_model.ros.convert import design_from_msg, design_to_msg, joint_state, winch_command
 from tentacle_model.sampling import random_design
 
 

@@ -7,9 +7,11 @@ import threading
 import numpy as np
 import pytest
 
-from tentacle_model import contract, end_effector, forward_kinematics, solve
+from tentacle_interfaces import contract
+from tentacle_model import end_effector, forward_kinematics, solve
+from tentacle_model.names import joint_names, winch_names
 from tentacle_model.sampling import random_design
-from tentacle_model.sim_node import SimTentacle, tendon_paths
+from tentacle_model.sim_chain import SimTentacle, tendon_paths
 
 NS = "/tentacle"
 EXACT = 1e-9
@@ -111,7 +113,7 @@ class Graph:
         self.ros.wait_for(ready, 20, "the sim node to match and publish every topic")
 
     def send(self, winch_angles, names=None):
-        from tentacle_model.ros_convert import winch_command
+        from tentacle_model.ros.convert import winch_command
 
         self.commands.publish(winch_command(winch_angles, names=names))
 
@@ -186,9 +188,9 @@ def test_states_match_the_model_exactly(launch, graph, ros, paper_design):
         graph.send(cmd)
         eq = solve(paper_design, np.array(cmd))
         js = graph.wait_joints(eq.joint_angles, f"joint_states for {cmd}")
-        assert list(js.name) == contract.joint_names(3)
+        assert list(js.name) == joint_names(3)
         ws = graph.next_messages(2, "winch_states")[0][-1]
-        assert list(ws.name) == contract.winch_names(2)
+        assert list(ws.name) == winch_names(2)
         assert np.allclose(ws.position, eq.effective_winch_angles, atol=EXACT, rtol=0)
         assert np.allclose(ws.effort, eq.tension * paper_design.winch_radii, atol=EXACT, rtol=0)
         assert np.allclose(ws.velocity, 0.0)
@@ -315,7 +317,7 @@ def test_speed_limit_and_noise(launch, ros, paper_design):
 
 
 def test_set_design_swaps_atomically_or_explains(launch, graph, ros, paper_design):
-    from tentacle_model.ros_convert import design_to_msg
+    from tentacle_model.ros.convert import design_to_msg
 
     sim = start_sim(launch)
     graph.wait_ready(sim)
@@ -350,9 +352,9 @@ def test_set_design_swaps_atomically_or_explains(launch, graph, ros, paper_desig
     cmd = [0.5, -0.3, 0.8]
     graph.send(cmd)
     js = graph.wait_joints(solve(other, np.array(cmd)).joint_angles, "the 4-joint design's state")
-    assert list(js.name) == contract.joint_names(4)
+    assert list(js.name) == joint_names(4)
     ws = graph.next_messages(1, "winch_states")[0][0]
-    assert list(ws.name) == contract.winch_names(3)
+    assert list(ws.name) == winch_names(3)
     markers = graph.next_messages(1, "markers")[0][0].markers
     assert sum(m.ns == "tendons" for m in markers) == 3
     assert_clean_exit(sim)
@@ -409,7 +411,7 @@ def test_a_second_sim_in_the_namespace_is_warned_about_and_its_leaving_too(launc
 
 # --- limits: design size, non-finite states, broken files -------------------------------------
 def test_the_publish_guard_helpers():
-    from tentacle_model.node_main import DropLog, all_finite
+    from tentacle_model.ros.node_main import DropLog, all_finite
 
     assert all_finite([0.0, 1e308], (), [-2.0]) and all_finite()
     for bad in (float("nan"), float("inf"), -float("inf")):
@@ -458,7 +460,7 @@ def test_a_design_at_the_size_limit_keeps_the_node_ticking(launch, ros):
     keep their rate during and after the swap. One joint or winch more, or the 10,000-joint
     design that used to stall the node, is refused by the service naming the rule."""
     from tentacle_model.design import MAX_JOINTS, MAX_WINCHES
-    from tentacle_model.ros_convert import design_to_msg
+    from tentacle_model.ros.convert import design_to_msg
 
     rate = 100.0
     graph = Graph(ros, ("joint_states", "design"))
@@ -479,7 +481,7 @@ def test_a_design_at_the_size_limit_keeps_the_node_ticking(launch, ros):
     with graph.lock:
         seen = [m for m in graph.log["joint_states"] if m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
                 >= before[0].header.stamp.sec * 10**9 + before[0].header.stamp.nanosec]
-    assert list(after[-1].name) == contract.joint_names(MAX_JOINTS)
+    assert list(after[-1].name) == joint_names(MAX_JOINTS)
     assert any(len(m.position) == MAX_JOINTS and not np.allclose(m.position, after[-1].position) for m in seen), \
         "the winches never moved"
     t = stamps_s(seen)
@@ -496,7 +498,7 @@ def test_a_design_at_the_size_limit_keeps_the_node_ticking(launch, ros):
         assert not reply.success and "old one stays" in reply.message, reply.message
         assert f"{field}: must be {rule}" in reply.message, reply.message
     tail = graph.next_messages(50, "joint_states")[0]
-    assert all(list(m.name) == contract.joint_names(MAX_JOINTS) for m in tail)
+    assert all(list(m.name) == joint_names(MAX_JOINTS) for m in tail)
     t = stamps_s(tail)
     assert len(t) / (t[-1] - t[0]) > 0.8 * rate
     assert graph.last("design").digest == big.digest()

@@ -38,7 +38,8 @@ from pathlib import Path
 import numpy as np
 
 from tentacle_model import TendonDesign, end_effector, solve
-from tentacle_model.contract import clamp_to_limits
+from tentacle_model.commands import clamp_to_limits
+from tentacle_policy.excitation import EXCITATION_NAME
 from tentacle_policy.analysis_report import plot_distances, plot_histograms, plot_rollouts, write_csv, write_report
 from tentacle_policy.bag_reader import (EVENT_END, EVENT_START, MODES, OUTCOMES, AnalysisError, BagData, design_at,
                                         read_bag)
@@ -96,6 +97,13 @@ def policy_name(policy_id: str) -> str:
     return policy_id.split("@", 1)[0]
 
 
+def _mode(event) -> str:
+    """``excitation`` for an excitation run (policy_id ``excitation@...``), else open or closed."""
+    if policy_name(event.policy_id) == EXCITATION_NAME:
+        return "excitation"
+    return "closed" if event.closed_loop else "open"
+
+
 def pair_episodes(bag: BagData) -> list[Episode]:
     """START/END events of one id paired in time order; a START without END is incomplete.
 
@@ -107,7 +115,7 @@ def pair_episodes(bag: BagData) -> list[Episode]:
             if e.id in open_:
                 episodes.append(open_.pop(e.id))  # restarted: the first one never ended
             open_[e.id] = Episode(bag=bag.path.name, id=e.id, policy=policy_name(e.policy_id),
-                                  policy_id=e.policy_id, mode="closed" if e.closed_loop else "open",
+                                  policy_id=e.policy_id, mode=_mode(e),
                                   goal=np.asarray(e.goal, dtype=np.float64), t_start=e.t, t_end=None,
                                   outcome="incomplete", design=design_at(bag, e.t))
         elif e.event == EVENT_END:
@@ -138,7 +146,7 @@ def model_at_commands(design: TendonDesign, commands: np.ndarray) -> np.ndarray:
     """(K, N) joint angles, rad, the model reaches for winch commands (K, M), rad.
 
     A command beyond the winch limits is clamped to them first with
-    ``contract.clamp_to_limits``, as the sim and the driver do; ``solve`` then stalls a
+    ``tentacle_model.commands.clamp_to_limits``, as the sim and the driver do; ``solve`` then stalls a
     saturated winch itself.
     """
     return np.asarray(solve(design, clamp_to_limits(commands, design.winch_limits)[0]).joint_angles)
@@ -240,7 +248,7 @@ def estimate_lag(bags_episodes: list[tuple[BagData, list[Episode]]], mode: str) 
 # --- tables ----------------------------------------------------------------------------------
 def _groups(episodes: list[Episode]):
     keys = sorted({(ep.policy, ep.mode) for ep in episodes if ep.complete},
-                  key=lambda k: (k[0], MODES.index(k[1])))
+                  key=lambda k: (k[0], MODES.index(k[1]) if k[1] in MODES else len(MODES)))  # excitation last
     return [(k, [ep for ep in episodes if ep.complete and (ep.policy, ep.mode) == k]) for k in keys]
 
 
@@ -248,6 +256,8 @@ def table1(episodes: list[Episode]) -> list[dict]:
     """Final distance to the goal per policy and mode, mm (std: sample, ddof=1; 0 for n = 1)."""
     rows = []
     for (policy, mode), group in _groups(episodes):
+        if mode == "excitation":  # no goal to reach: in Table II only
+            continue
         d = np.array([ep.final_distance_mm for ep in group if np.isfinite(ep.final_distance_mm)])
         if len(d) == 0:
             continue
@@ -302,7 +312,7 @@ def analyze_bags(bags: list[Path | str], out_dir: Path | str, design: TendonDesi
     """Analyse the bags together and write report.md, the CSVs and the plots into ``out_dir``.
 
     Args:
-        bags: MCAP files (or rosbag2 directories) of recorded episodes; each is analysed on
+        bags: rosbag2 bag directories (or single MCAP files) of recorded episodes; each is analysed on
             its own, the tables pool the episodes of all of them.
         out_dir: created if missing; a killed recorder's bag is mended into ``out_dir/recovered``.
         design: overrides the bags' designs for every episode.

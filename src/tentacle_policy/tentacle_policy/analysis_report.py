@@ -35,7 +35,7 @@ PAPER_TABLE1 = {  # stage -> mode -> (mean, std), mm, 20 episodes each
 }
 PAPER_TABLE2 = {"open": (0.176, 17.523), "closed": (0.0932, 10.877)}  # mode -> (rad, mm)
 
-COLORS = {"open": "tab:orange", "closed": "tab:blue"}  # mode -> plot colour
+COLORS = {"open": "tab:orange", "closed": "tab:blue", "excitation": "tab:green"}  # mode -> plot colour
 
 
 # --- text ----------------------------------------------------------------------------------
@@ -70,7 +70,7 @@ def _table2_cells(result: dict) -> list[list]:
     """Table II rows as cells; the paper's numbers beside kind same_commands (its sense), else "-"."""
     rows = []
     for r in result["table2"]:
-        paper = PAPER_TABLE2[r["mode"]] if r["kind"] == "same_commands" else None
+        paper = PAPER_TABLE2.get(r["mode"]) if r["kind"] == "same_commands" else None  # none for excitation
         rows.append([r["policy"], r["mode"], r["kind"], r["n"], _fmt(r["joint_error_rad"]),
                      _fmt(r["end_effector_error_mm"], 3), f"{paper[0]:g}" if paper else "-",
                      f"{paper[1]:g}" if paper else "-"])

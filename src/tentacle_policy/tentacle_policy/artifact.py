@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from tentacle_model import DesignError, TendonDesign, end_effector, solve
+from tentacle_model.paths import POLICIES, InputNotFoundError, input_candidates, resolve_input
 
 FORMAT = "tentacle_codesign.policy/2"
 OBSERVATION_PARTS = ("joint_angles", "winch_angles", "end_effector", "goal")
@@ -38,31 +39,17 @@ class ArtifactError(ValueError):
     """A policy artifact that cannot be used; the message names the file, the field and the rule."""
 
 
-def policy_search_dirs() -> list[Path]:
-    """Where a policy given by name is looked for: ``config/policies`` of the working
-    directory, then the copy installed in the ``tentacle_policy`` share directory."""
-    dirs = [Path.cwd() / "config" / "policies"]
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        dirs.append(Path(get_package_share_directory("tentacle_policy")) / "config" / "policies")
-    except (ImportError, LookupError, KeyError, ValueError):
-        pass
-    return dirs
-
-
 def resolve_policy(value: str) -> Path:
-    """The artifact directory named by ``value``: a path to it, or a name in :func:`policy_search_dirs`."""
-    path = Path(value).expanduser()
-    if (path / "policy.json").is_file():
-        return path
-    if "/" not in value:
-        for d in policy_search_dirs():
-            if (d / value / "policy.json").is_file():
-                return d / value
-    looked = ", ".join(str(d) for d in policy_search_dirs())
-    raise ArtifactError(f"policy: {value!r} is neither a directory holding policy.json nor a policy name "
-                        f"under {looked}")
+    """The artifact directory named by ``value``: a directory holding ``policy.json``, or a
+    policy name, looked up by :func:`tentacle_model.paths.resolve_input` (working directory,
+    then the ``tentacle_policy`` share; a bare name also under ``config/policies`` of each)."""
+    try:
+        return resolve_input(value, *POLICIES, field="policy",
+                             accept=lambda d: (d / "policy.json").is_file())
+    except InputNotFoundError:
+        looked = ", ".join(map(str, input_candidates(value, *POLICIES)))
+        raise ArtifactError(f"policy: {value!r} is neither a directory holding policy.json nor a policy "
+                            f"name (looked in {looked})") from None
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,12 +1,15 @@
 """Reading recorded bags for the replay analysis: per-topic time series, designs, episode events.
 
 Pure: numpy, rosbags, mcap and tentacle_model (a design topic's messages are checked with
-``tentacle_model.ros_convert.design_from_msg``, which imports the ROS message classes);
+``tentacle_model.ros.convert.design_from_msg``, which imports the ROS message classes);
 no rclpy. The bags are read with an
 independent reader, ``rosbags.highlevel.AnyReader``, whose message types are rebuilt from
 the schemas in the bag itself, so the analysis checks what was written, not what our own
-code believes it wrote. A killed recorder's file (no summary) is mended into a copy first
-with :func:`tentacle_policy.mcap_writer.recover`; the input is never modified.
+code believes it wrote. A bag is a rosbag2 directory (``NAME/metadata.yaml`` +
+``NAME/NAME_0.mcap``, what the recorder writes) or a single MCAP file (older recordings in
+``bags/``). A killed recorder's bag (no MCAP summary, no metadata.yaml) is mended into a
+copy first with :func:`tentacle_policy.bag_dir.recover_bag` (a single file:
+:func:`tentacle_policy.mcap_writer.recover`); the input is never modified.
 
 What a bag must hold (topic names match by their last path component, so any namespace
 works): ``episode`` (tentacle_interfaces/msg/Episode, START and END of each episode),
@@ -29,13 +32,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from tentacle_model import DesignError, TendonDesign
-from tentacle_model.contract import joint_names, winch_names
+from tentacle_model.names import joint_names, winch_names
+from tentacle_policy.bag_dir import recover_bag
 from tentacle_policy.mcap_writer import MAGIC as MCAP_MAGIC
 from tentacle_policy.mcap_writer import recover
 
@@ -217,22 +222,24 @@ def _read_or_mend(path: Path, out_dir: Path, notes: list[str]):
         return (path, *_read_messages(path, path))
     except AnalysisError:
         raise
-    except Exception as first_error:  # AnyReaderError: the reader needs the summary; mend, retry
-        if not path.is_file():
-            raise AnalysisError(f"{path}: rosbags cannot read it ({first_error})") from None
+    except Exception as first_error:  # the reader needs the summary (and metadata.yaml): mend, retry
         read_path = out_dir / "recovered" / path.name
         read_path.parent.mkdir(parents=True, exist_ok=True)
-        read_path.unlink(missing_ok=True)  # our own output of an earlier run
+        if read_path.is_dir():  # our own output of an earlier run
+            shutil.rmtree(read_path)
+        else:
+            read_path.unlink(missing_ok=True)
+        mend = recover_bag if path.is_dir() else recover
         try:
-            kept = recover(path, read_path)
+            kept = mend(path, read_path)
             read = _read_messages(path, read_path)
         except AnalysisError:
             raise
         except Exception as exc:
-            raise AnalysisError(f"{path}: unreadable MCAP ({first_error}) and mending it failed ({exc})") from None
-        notes.append(f"{path}: unfinished MCAP (no summary: the recorder was killed?; the reader said "
-                     f"\"{first_error}\"); mended into {read_path} with mcap_writer.recover, "
-                     f"{kept} messages kept")
+            raise AnalysisError(f"{path}: unreadable bag ({first_error}) and mending it failed ({exc})") from None
+        notes.append(f"{path}: unfinished bag (no MCAP summary or metadata.yaml: the recorder was killed?; the "
+                     f"reader said \"{first_error}\"); mended into {read_path} with {mend.__module__}."
+                     f"{mend.__name__}, {kept} messages kept")
         return (read_path, *read)
 
 
@@ -250,7 +257,7 @@ def _read_designs(path, read_path, topics, messages, origin, notes) -> list[tupl
             designs.append(((t_ns - origin) / 1e9, d, f"metadata record 'design' ({record.get('name', '')!r})"))
     if not designs and messages.get("design"):
         # ros_convert imports the ROS message classes (not rclpy); it only reads the fields
-        from tentacle_model.ros_convert import design_from_msg
+        from tentacle_model.ros.convert import design_from_msg
 
         for log_time, msg in messages["design"]:
             try:
@@ -297,11 +304,12 @@ def _series(t_ns, rows, width, origin) -> Series:
 
 
 def read_bag(path: str | Path, out_dir: str | Path, design: TendonDesign | None = None) -> BagData:
-    """Decode one bag (an MCAP file or a rosbag2 directory); mend a killed recorder's file first.
+    """Decode one bag (a rosbag2 directory or an MCAP file); mend a killed recorder's bag first.
 
-    A file that the reader rejects (a killed recorder leaves no summary) is copied, every
-    complete record kept, into ``out_dir/recovered/`` with
-    :func:`tentacle_policy.mcap_writer.recover`; the input is never modified.
+    A bag that the reader rejects (a killed recorder leaves no summary, no metadata.yaml)
+    is copied, every complete record kept, into ``out_dir/recovered/<its name>`` with
+    :func:`tentacle_policy.bag_dir.recover_bag` (a file: :func:`tentacle_policy.mcap_writer.recover`);
+    the input is never modified.
 
     Raises:
         AnalysisError: naming the file and the rule (missing, not an MCAP, unrecoverable,

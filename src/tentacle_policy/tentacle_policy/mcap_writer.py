@@ -2,8 +2,10 @@
 
 :class:`BagWriter` writes one file: profile ``ros2``, one ``ros2msg`` schema per type
 (named ``pkg/msg/Type``, nested types included, see :mod:`tentacle_policy.ros2msg`), one
-``cdr`` channel per topic with rosbag2's ``offered_qos_profiles`` channel metadata, zstd
+``cdr`` channel per topic with rosbag2_storage_mcap's channel metadata
+(``offered_qos_profiles`` and ``topic_type_hash``, the type's RIHS01 hash), zstd
 compressed chunks with message indexes, metadata records, and the summary at close.
+The bag directory around such a file (metadata.yaml) is :mod:`tentacle_policy.bag_dir`.
 Chunks are closed and the file flushed at least every ``flush_period`` s (on the next
 write or :meth:`BagWriter.flush_if_due`), so a killed writer leaves every complete chunk
 readable by a scanning reader (the MCAP spec's recovery path).
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import collections
 import io
+import json
 import os
 import queue
 import struct
@@ -34,7 +37,7 @@ from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Sc
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from tentacle_model.contract import QoS
+from tentacle_interfaces.contract import QoS
 from tentacle_policy import ros2msg
 
 PROFILE = "ros2"
@@ -53,6 +56,24 @@ def offered_qos_yaml(qos: QoS) -> str:
             f"  durability: {'transient_local' if qos.latched else 'volatile'}\n"
             f"  deadline:{_INFINITE}\n  lifespan:{_INFINITE}\n  liveliness: automatic\n"
             f"  liveliness_lease_duration:{_INFINITE}\n  avoid_ros_namespace_conventions: false\n")
+
+
+def type_hash(type_name: str, find_msg_file=None) -> str:
+    """The RIHS01 type hash of ``pkg/msg/Type`` (``RIHS01_<64 hex>``), as rosbag2 records it.
+
+    Read from the type description rosidl installs beside the .msg file
+    (``share/<pkg>/msg/<Type>.json``, key ``type_hashes``), so it is the hash the
+    publishers' own type support announces. Raises ros2msg.DefinitionError when absent.
+    """
+    package, name = ros2msg.split_type(type_name)
+    full = f"{package}/msg/{name}"
+    path = (find_msg_file or ros2msg._ament_msg_file)(package, name).with_suffix(".json")
+    try:
+        hashes = json.loads(path.read_text(encoding="utf-8"))["type_hashes"]
+        return next(h["hash_string"] for h in hashes if h["type_name"] == full)
+    except (OSError, ValueError, KeyError, TypeError, StopIteration):
+        raise ros2msg.DefinitionError(f"type {full}: no type hash in {path} (rosidl's type description "
+                                      "of the installed interface package)") from None
 
 
 class BagWriter:
@@ -82,6 +103,10 @@ class BagWriter:
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
         self.message_counts: collections.Counter[int] = collections.Counter()
+        # channel -> (topic, type, offered_qos_profiles YAML, type hash): what metadata.yaml lists
+        self.topics: dict[int, tuple[str, str, str, str]] = {}
+        self.first_log_time: int | None = None  # ns, the earliest / latest message log_time
+        self.last_log_time: int | None = None
         self.flush_period = flush_period
         self._last_flush = time.monotonic()
         self.closed = False
@@ -89,7 +114,7 @@ class BagWriter:
     def add_topic(self, topic: str, type_name: str, qos: QoS) -> int:
         """Register a channel for ``topic`` (its full name) of type ``pkg/msg/Type``; its id.
 
-        Raises ros2msg.DefinitionError when the type's .msg files are not installed.
+        Raises ros2msg.DefinitionError when the type's .msg or .json files are not installed.
         """
         if topic in self._channels:
             raise ValueError(f"topic {topic!r}: already has a channel")
@@ -99,11 +124,13 @@ class BagWriter:
             text = ros2msg.message_definition(schema_name, self._find)
             self._schemas[schema_name] = self._writer.register_schema(
                 schema_name, SCHEMA_ENCODING, text.encode("utf-8"))
+        qos_yaml, hash_ = offered_qos_yaml(qos), type_hash(schema_name, self._find)
         channel = self._writer.register_channel(
             topic, MESSAGE_ENCODING, self._schemas[schema_name],
-            metadata={"offered_qos_profiles": offered_qos_yaml(qos)})
+            metadata={"offered_qos_profiles": qos_yaml, "topic_type_hash": hash_})
         self._channels[topic] = channel
         self._sequence[channel] = 0
+        self.topics[channel] = (topic, schema_name, qos_yaml, hash_)
         return channel
 
     def write(self, channel: int, data: bytes, log_time: int, publish_time: int | None = None) -> None:
@@ -117,6 +144,10 @@ class BagWriter:
                                  publish_time=log_time if publish_time is None else publish_time,
                                  sequence=self._sequence[channel])
         self.message_counts[channel] += 1
+        if self.first_log_time is None or log_time < self.first_log_time:
+            self.first_log_time = log_time
+        if self.last_log_time is None or log_time > self.last_log_time:
+            self.last_log_time = log_time
         self.flush_if_due()
 
     def add_metadata(self, name: str, data: dict) -> None:

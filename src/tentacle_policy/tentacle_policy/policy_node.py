@@ -13,7 +13,10 @@ Parameters (validated at start; a bad one exits 1 naming it). Units SI (m, rad, 
 
 * ``policy`` (str): artifact directory, or a name under ``config/policies`` (working
   directory, then the installed share). Default ``e2_stage1_rig`` (the E2 stage-1 design's policy trained to close the loop).
-* ``mode`` (``closed`` | ``open``): the mode of the ``episodes`` run at start. Default closed.
+* ``mode`` (``closed`` | ``open`` | ``excitation``): the mode of the ``episodes`` run at start.
+  Default closed. ``excitation`` drives the policy design's excitation sequence
+  (:mod:`tentacle_policy.excitation`) open loop instead of the policy, for identification;
+  its episode events carry ``policy_id`` ``excitation@<digest of the sequence>``.
 * ``episodes`` (int >= 0): episodes queued as soon as the design matches; 0 = wait for the service.
 * ``goal`` (double[2] or []): the goal in frame base, m; [] = the latched ``goal`` topic,
   else the policy's own goal.
@@ -37,7 +40,6 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
@@ -46,20 +48,21 @@ from tentacle_interfaces.msg import Episode as EpisodeMsg
 from tentacle_interfaces.msg import TendonDesign as TendonDesignMsg
 from tentacle_interfaces.srv import StartEpisode
 
-from tentacle_model import DesignError, contract
-from tentacle_model.node_main import spin_node
-from tentacle_model.ros_convert import design_from_msg, winch_command
+from tentacle_interfaces import contract
+from tentacle_model.frames import BASE_FRAME
+from tentacle_model import DesignError
+from tentacle_model.names import joint_names, winch_names
+from tentacle_model.ros.node_main import spin_node
+from tentacle_model.ros.params import ParameterError, declare
+from tentacle_model.ros.convert import design_from_msg, winch_command
 
 from .artifact import ArtifactError, PolicyArtifact
+from .excitation import excitation_id, excitation_plan
 from .runtime import ABORTED, REACHED, TIMEOUT, Episode, Inputs, StepTiming
 
 OUTCOMES = {REACHED: EpisodeMsg.OUTCOME_REACHED, TIMEOUT: EpisodeMsg.OUTCOME_TIMEOUT,
             ABORTED: EpisodeMsg.OUTCOME_ABORTED}
 SETTLE_TICK_S = 0.01  # how often the settle rule is checked (steps last >= settle_time_s = 0.15 s)
-
-
-class ParameterError(ValueError):
-    """A node parameter out of its range; the message names it."""
 
 
 def _by_name(msg: JointState, names: list[str]) -> np.ndarray:
@@ -80,39 +83,49 @@ class PolicyNode(Node):
     def __init__(self):
         super().__init__("policy_node")
         try:
-            self.artifact = PolicyArtifact.load(self._param("policy", "e2_stage1_rig", "artifact dir or name"))
+            self.artifact = PolicyArtifact.load(declare(self, "policy", "e2_stage1_rig", (
+                "policy artifact: a directory, or a name under config/policies")))
         except ArtifactError as exc:
             raise ParameterError(f"policy: {exc}") from None
         a = self.artifact
-        self.mode = self._param("mode", "closed", "closed | open: mode of the `episodes` run at start")
-        if self.mode not in ("closed", "open"):
-            raise ParameterError(f"mode: must be 'closed' or 'open', got {self.mode!r}")
-        self.auto_episodes = self._param("episodes", 0, "episodes queued at start (0: wait for the service)")
-        if isinstance(self.auto_episodes, bool) or not isinstance(self.auto_episodes, int) or self.auto_episodes < 0:
-            raise ParameterError(f"episodes: must be an integer >= 0, got {self.auto_episodes!r}")
-        goal = list(self._param("goal", [0.0, 0.0][:0], "goal (x, y) in frame base, m; [] = topic or policy"))
-        if goal and (len(goal) != 2 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in goal)):
+        self.mode = declare(self, "mode", "closed", "closed | open | excitation: mode of the `episodes` run at start")
+        if self.mode not in ("closed", "open", "excitation"):
+            raise ParameterError(f"mode: must be 'closed', 'open' or 'excitation', got {self.mode!r}")
+        self.excitation = excitation_plan(a.design)
+        self.excitation_id = excitation_id(self.excitation)
+        self.auto_episodes = declare(self, "episodes", 0, "episodes queued at start (0: wait for the service)",
+                                     minimum=0)
+        goal = declare(self, "goal", [], "goal (x, y) in frame base; [] = the goal topic or the policy's",
+                       unit="m", item_type=float)
+        if len(goal) not in (0, 2):
             raise ParameterError(f"goal: must be [] or a finite [x, y] in m, got {goal!r}")
         self.param_goal = np.asarray(goal, float) if goal else None
         if self.param_goal is not None and (why := a.check_goal(self.param_goal)):
             raise ParameterError(why)
         self.timing = StepTiming(
-            step_period_s=self._number("step_period_s", 0.0, "s, 0 = settle rule", zero_ok=True),
-            settle_time_s=self._number("settle_time_s", StepTiming.settle_time_s, "s"),
-            winch_tolerance_rad=self._number("settle_winch_tolerance_rad", StepTiming.winch_tolerance_rad, "rad"),
-            still_tolerance_rad=self._number("settle_still_tolerance_rad", StepTiming.still_tolerance_rad, "rad"),
-            settle_timeout_s=self._number("settle_timeout_s", StepTiming.settle_timeout_s, "s"))
-        self.max_input_age_s = self._number("max_input_age_s", 0.5, "s")
-        self.stale_timeout_s = self._number("stale_timeout_s", 2.0, "s")
-        self.episode_timeout_s = self._number("episode_timeout_s", 120.0, "s")
-        tol = self._number("reach_tolerance_m", 0.0, "m, 0 = the policy's success radius", zero_ok=True)
+            step_period_s=declare(self, "step_period_s", 0.0, "period of the policy's steps (0 = the settle rule)",
+                                  unit="s", minimum=0.0),
+            settle_time_s=declare(self, "settle_time_s", StepTiming.settle_time_s, (
+                "settle rule: how long the chain must stay still"), unit="s", positive=True),
+            winch_tolerance_rad=declare(self, "settle_winch_tolerance_rad", StepTiming.winch_tolerance_rad, (
+                "settle rule: winches this close to their command"), unit="rad", positive=True),
+            still_tolerance_rad=declare(self, "settle_still_tolerance_rad", StepTiming.still_tolerance_rad, (
+                "settle rule: joints moving less than this over settle_time_s"), unit="rad", positive=True),
+            settle_timeout_s=declare(self, "settle_timeout_s", StepTiming.settle_timeout_s, (
+                "settle rule: the longest a step waits for the chain to settle"), unit="s", positive=True))
+        self.max_input_age_s = declare(self, "max_input_age_s", 0.5, "oldest input a step uses", unit="s",
+                                       positive=True)
+        self.stale_timeout_s = declare(self, "stale_timeout_s", 2.0, "inputs this old abort the episode", unit="s",
+                                       positive=True)
+        self.episode_timeout_s = declare(self, "episode_timeout_s", 120.0, "longest episode", unit="s",
+                                         positive=True)
+        tol = declare(self, "reach_tolerance_m", 0.0, "goal reached within this distance (0 = the policy's "
+                      "success radius)", unit="m", minimum=0.0)
         self.reach_tolerance_m = tol or a.success_radius
-        self.allow_mismatch = self._param("allow_design_mismatch", False, "run on a design of another digest")
-        if not isinstance(self.allow_mismatch, bool):
-            raise ParameterError(f"allow_design_mismatch: must be true or false, got {self.allow_mismatch!r}")
+        self.allow_mismatch = declare(self, "allow_design_mismatch", False, "run on a design of another digest")
 
-        self.joint_names = contract.joint_names(a.design.num_joints)
-        self.winch_names = contract.winch_names(a.design.num_winches)
+        self.joint_names = joint_names(a.design.num_joints)
+        self.winch_names = winch_names(a.design.num_winches)
         self.inputs = Inputs()
         self._winch_values = np.zeros(a.design.num_winches)
         self._winch_times = np.full(a.design.num_winches, -np.inf)
@@ -147,19 +160,6 @@ class PolicyNode(Node):
             f"{a.goal.tolist() if a.goal is not None else a.goal_region[0].tolist()}); "
             + (f"steps of {self.timing.step_period_s:g} s" if self.timing.step_period_s > 0 else "settle-rule steps")
             + f"; waiting for a design of digest {a.design.digest()[:12]} on topic design")
-
-    # -- parameters ---------------------------------------------------------------------
-    def _param(self, name, default, description):
-        self.declare_parameter(name, default, ParameterDescriptor(description=description, read_only=True,
-                                                                  dynamic_typing=True))
-        return self.get_parameter(name).value
-
-    def _number(self, name, default, unit, zero_ok=False) -> float:
-        v = self._param(name, default, unit)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
-                or (v == 0 and not zero_ok):
-            raise ParameterError(f"{name}: must be a finite number {'>= 0' if zero_ok else '> 0'} ({unit}), got {v!r}")
-        return float(v)
 
     # -- inputs -------------------------------------------------------------------------
     def _stamp_s(self, header) -> float:
@@ -212,8 +212,8 @@ class PolicyNode(Node):
 
     def on_end_effector(self, msg: PointStamped):
         v = np.array([msg.point.x, msg.point.y])
-        if msg.header.frame_id not in ("", contract.BASE_FRAME):
-            return self._reject("end_effector", f"frame must be {contract.BASE_FRAME!r}, got {msg.header.frame_id!r}")
+        if msg.header.frame_id not in ("", BASE_FRAME):
+            return self._reject("end_effector", f"frame must be {BASE_FRAME!r}, got {msg.header.frame_id!r}")
         if self._take("end_effector", v):
             self.inputs.end_effector, self.inputs.ee_time = v, self._stamp_s(msg.header)
 
@@ -230,22 +230,24 @@ class PolicyNode(Node):
         self.design_state = why or f"design {msg.name!r} matches the policy (digest {want[:12]})"
         if why and self.allow_mismatch:
             self.design_state += " (allowed: allow_design_mismatch)"
-        (self.get_logger().info if self.design_ok or self.allow_mismatch else self.get_logger().error)(
-            self.design_state + ("" if self.design_ok or self.allow_mismatch else "; refusing to command"))
+        if self.design_ok or self.allow_mismatch:  # two call sites: see _end
+            self.get_logger().info(self.design_state)
+        else:
+            self.get_logger().error(self.design_state + "; refusing to command")
         if self.episode is not None and not self._may_command():
             self._end(ABORTED, math.nan, "the design changed to one the policy was not trained for")
         if self.auto_episodes and self._may_command():
             goal = self._default_goal()
-            self.queue += [(goal, self.mode == "closed")] * self.auto_episodes
+            self.queue += [(goal, self.mode)] * self.auto_episodes
             self.auto_episodes = 0
         self.publish_diagnostics()
 
     def on_goal(self, msg: PointStamped):
         p = msg.point
-        if msg.header.frame_id in ("", contract.BASE_FRAME) and math.isfinite(p.x) and math.isfinite(p.y):
+        if msg.header.frame_id in ("", BASE_FRAME) and math.isfinite(p.x) and math.isfinite(p.y):
             self.topic_goal = np.array([p.x, p.y])
         else:
-            self._reject("goal", f"must be finite and in frame {contract.BASE_FRAME!r}")
+            self._reject("goal", f"must be finite and in frame {BASE_FRAME!r}")
 
     def _may_command(self) -> bool:
         return self.design_ok or (self.allow_mismatch and self.design_seen)
@@ -272,9 +274,10 @@ class PolicyNode(Node):
             return response
         n = max(1, int(request.repetitions))
         response.first_episode_id = self.episode_id + len(self.queue) + (self.episode is not None) + 1
-        self.queue += [(goal, bool(request.closed_loop))] * n
+        kind = "excitation" if request.excitation else "closed" if request.closed_loop else "open"
+        self.queue += [(goal, kind)] * n
         response.success = True
-        response.message = (f"queued {n} {'closed' if request.closed_loop else 'open'}-loop episode(s) to "
+        response.message = (f"queued {n} {kind} episode(s) to "
                             f"({goal[0]:g}, {goal[1]:g}) m, ids from {response.first_episode_id}")
         self.get_logger().info(response.message)
         return response
@@ -297,18 +300,23 @@ class PolicyNode(Node):
             self.fault = None  # a fault between episodes concerns none of them
             if not self.queue or not self._may_command():
                 return
-            goal, closed = self.queue.pop(0)
+            goal, kind = self.queue.pop(0)
             self.episode_id += 1
-            self.episode = Episode(self.artifact, goal, closed, self.timing, self.max_input_age_s,
-                                   self.stale_timeout_s, self.episode_timeout_s, self.reach_tolerance_m, now)
+            plan = self.excitation if kind == "excitation" else None
+            self.episode = Episode(self.artifact, goal, kind == "closed", self.timing, self.max_input_age_s,
+                                   self.stale_timeout_s, self.episode_timeout_s, self.reach_tolerance_m, now,
+                                   plan=plan)
+            self.episode_kind = kind
+            self.episode_policy_id = self.excitation_id if kind == "excitation" else self.artifact.policy_id
             self._publish_goal(goal)
         ep = self.episode
         fault, self.fault = self.fault, None
         out = ep.tick(now, self.inputs, fault)
         if out.started:  # before the first step's command, so that the episode brackets it
             self._event(EpisodeMsg.EVENT_START, EpisodeMsg.OUTCOME_NONE, 0.0)
-            self.get_logger().info(f"episode {self.episode_id} started ({'closed' if ep.closed_loop else 'open'} "
-                                   f"loop, goal ({ep.goal[0]:g}, {ep.goal[1]:g}) m)")
+            what = self.episode_kind if self.episode_kind == "excitation" else f"{self.episode_kind} loop"
+            self.get_logger().info(f"episode {self.episode_id} started ({what}, {ep.horizon} steps, "
+                                   f"goal ({ep.goal[0]:g}, {ep.goal[1]:g}) m)")
         if out.command is not None:
             self._command(out.command)
         if out.ended is not None:
@@ -329,15 +337,19 @@ class PolicyNode(Node):
         self.stats["episodes"] += 1
         self.stats["settle_timeouts"] += ep.settle_timeouts
         self.last_outcome = f"episode {self.episode_id}: {outcome}, {dist * 1e3:.2f} mm ({reason})"
-        log = self.get_logger().warning if outcome == ABORTED else self.get_logger().info
-        log(f"episode {self.episode_id} ended: {outcome}, final distance {dist * 1e3:.2f} mm; {reason}")
+        text = f"episode {self.episode_id} ended: {outcome}, final distance {dist * 1e3:.2f} mm; {reason}"
+        # two call sites: rclpy refuses one call site that logs at two severities
+        if outcome == ABORTED:
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
         self.episode = None
         self.publish_diagnostics()
 
     def _event(self, event: int, outcome: int, dist: float) -> None:
         ep = self.episode
         msg = EpisodeMsg(id=self.episode_id, event=event, stamp=self.get_clock().now().to_msg(),
-                         closed_loop=ep.closed_loop, policy_id=self.artifact.policy_id, outcome=outcome,
+                         closed_loop=ep.closed_loop, policy_id=self.episode_policy_id, outcome=outcome,
                          final_distance=float(dist) if math.isfinite(dist) else 0.0)
         msg.goal.x, msg.goal.y = float(ep.goal[0]), float(ep.goal[1])
         self.episode_pub.publish(msg)
@@ -345,7 +357,7 @@ class PolicyNode(Node):
     def _publish_goal(self, goal: np.ndarray) -> None:
         msg = PointStamped()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = contract.BASE_FRAME
+        msg.header.frame_id = BASE_FRAME
         msg.point.x, msg.point.y = float(goal[0]), float(goal[1])
         self.goal_pub.publish(msg)
 
@@ -358,7 +370,7 @@ class PolicyNode(Node):
         elif self.episode is not None:
             stale = [k for k, age in self.inputs.ages(now).items() if age > self.max_input_age_s]
             level = DiagnosticStatus.WARN if stale else DiagnosticStatus.OK
-            message = f"episode {self.episode_id}, step {self.episode.step + 1} of {self.artifact.horizon}" + \
+            message = f"episode {self.episode_id}, step {self.episode.step + 1} of {self.episode.horizon}" + \
                 (f"; holding, stale: {', '.join(stale)}" if stale else "")
         else:
             level, message = DiagnosticStatus.OK, "idle" + (f"; last {self.last_outcome}" if self.last_outcome else "")

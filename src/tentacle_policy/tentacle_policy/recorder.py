@@ -1,4 +1,8 @@
-"""``ros2 run tentacle_policy recorder``: the contract's topics to an MCAP file, as rosbag2 writes.
+"""``ros2 run tentacle_policy recorder``: the contract's topics to a rosbag2 bag (MCAP storage).
+
+The bag is what Jazzy's ``ros2 bag record -s mcap -o <output_dir>/<bag_name> <topics>``
+writes: a directory ``<bag_name>/`` with ``<bag_name>_0.mcap`` and, once the recording is
+finished, ``metadata.yaml`` (:mod:`tentacle_policy.bag_dir`).
 
 Subscribes raw (the exact wire bytes, never re-serialized) to each topic with its
 contract reliability and durability, so the latched ``design`` and ``goal`` arrive even
@@ -12,8 +16,11 @@ Parameters
 ----------
 topics : string[], default contract.RECORDED_BY_DEFAULT
     Contract topic names; relative names resolve in the node's namespace.
-output_dir : string, default ``bags`` (relative to the working directory)
-filename : string, default ``tentacle_<UTC YYYYmmddTHHMMSS>Z.mcap``
+output_dir : string, default ``bags`` (relative to the working directory): where the bag
+    directory is created.
+bag_name : string, default ``tentacle_<UTC YYYYmmddTHHMMSS>Z``: the bag directory's name
+    (letters, digits, ``_.+-``; never overwritten: an error for a given name, ``_2``, ``_3``
+    ... for the default).
 flush_period : double, s, default 1.0: the longest a message waits before it is on disk
     (so a killed recorder loses at most about that much).
 queue_depth : int, default 1000: DDS reader history per topic.
@@ -24,7 +31,9 @@ Times: log_time = when the recorder took the message (system clock, ns since the
 as rosbag2's receive time); publish_time = the ``header.stamp`` for types that start with
 a Header (when non-zero), else log_time.
 Metadata records: ``run`` at start, ``design`` for every design message received,
-``recorder`` (counts, drops) at a clean stop. SIGINT and SIGTERM finish the file.
+``recorder`` (counts, drops) at a clean stop; ``rosbag2`` (rosbag2's own, the bag's
+metadata) at start and at a clean stop. SIGINT and SIGTERM finish the file and write
+metadata.yaml; after SIGKILL ``recover`` mends the bag (:mod:`tentacle_policy.recover_cli`).
 
 Stop: the signal is timed the moment it arrives (a thread reads Python's signal wake-up
 fd). Messages the executor hands over after it are not recorded; those DDS had received
@@ -37,6 +46,7 @@ from __future__ import annotations
 import datetime
 import importlib
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -56,10 +66,13 @@ from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
 import yaml
 
-from tentacle_model import contract
-from tentacle_model.ros_convert import design_from_msg
+from tentacle_interfaces import contract
+from tentacle_model.paths import user_output_dir
+from tentacle_model.ros.convert import design_from_msg
+from tentacle_model.ros.params import declare
 from tentacle_policy import ros2msg
-from tentacle_policy.mcap_writer import LIBRARY, BagWriter, QueuedBagWriter
+from tentacle_policy.bag_dir import BagDirWriter, check_bag_name, ros_distro
+from tentacle_policy.mcap_writer import LIBRARY, QueuedBagWriter
 
 DESIGN_TOPIC = "design"
 
@@ -74,9 +87,9 @@ def message_class(type_name: str):
                                       "(is the interface package built and installed?)") from None
 
 
-def default_filename(now: datetime.datetime | None = None) -> str:
+def default_bag_name(now: datetime.datetime | None = None) -> str:
     now = now or datetime.datetime.now(datetime.timezone.utc)
-    return now.strftime("tentacle_%Y%m%dT%H%M%SZ.mcap")
+    return now.strftime("tentacle_%Y%m%dT%H%M%SZ")
 
 
 def git_commit(directory: Path) -> str:
@@ -96,12 +109,15 @@ def git_commit(directory: Path) -> str:
 class Recorder(Node):
     def __init__(self):
         super().__init__("recorder")
-        topics = self.declare_parameter("topics", list(contract.RECORDED_BY_DEFAULT)).value
-        output_dir = self.declare_parameter("output_dir", "bags").value
-        filename = self.declare_parameter("filename", "").value
-        flush_period = self.declare_parameter("flush_period", 1.0).value
-        queue_depth = self.declare_parameter("queue_depth", 1000).value
-        max_queue_mb = self.declare_parameter("max_queue_mb", 256.0).value
+        topics = declare(self, "topics", list(contract.RECORDED_BY_DEFAULT), (
+            "contract topic names to record; relative names resolve in the node's namespace"))
+        output_dir = declare(self, "output_dir", str(user_output_dir("bags")), "directory the bag is made in")
+        bag_name = declare(self, "bag_name", "", "bag directory name ('' = a UTC time stamp name)")
+        flush_period = declare(self, "flush_period", 1.0, "longest a message waits before it is on disk",
+                               unit="s", positive=True)
+        queue_depth = declare(self, "queue_depth", 1000, "DDS reader history per topic, messages", minimum=1)
+        max_queue_mb = declare(self, "max_queue_mb", 256.0, "message data allowed to wait for the writer thread",
+                               unit="MiB", positive=True)
 
         unknown = [t for t in topics if t not in contract.TOPICS]
         if not topics or unknown:
@@ -109,17 +125,14 @@ class Recorder(Node):
                              f"({', '.join(contract.TOPICS)}), got unknown {unknown or 'empty list'}")
         if len(set(topics)) != len(topics):
             raise ValueError(f"topics: each topic once, got {topics}")
-        if not flush_period > 0:
-            raise ValueError(f"flush_period: must be > 0 s, got {flush_period}")
-        if queue_depth < 1:
-            raise ValueError(f"queue_depth: must be >= 1, got {queue_depth}")
-        if not max_queue_mb > 0:
-            raise ValueError(f"max_queue_mb: must be > 0, got {max_queue_mb}")
-        if filename and (os.sep in filename or not filename.endswith(".mcap")):
-            raise ValueError(f"filename: must be a plain file name ending in .mcap, got {filename!r}")
+        if bag_name:
+            try:
+                check_bag_name(bag_name)
+            except ValueError as exc:
+                raise ValueError(f"bag_name: {exc}") from None
 
-        self.path = self._output_path(Path(output_dir), filename)
-        bag = BagWriter(self.path, flush_period=flush_period)
+        bag = self._open_bag(Path(output_dir), bag_name, flush_period)
+        self.path = bag.directory.resolve()
         self.channels: dict[str, int] = {}
         self.received = 0
         self.stop_ns = None  # set once, when SIGINT/SIGTERM arrived: later messages are not recorded
@@ -135,7 +148,7 @@ class Recorder(Node):
                 self.channels[name] = bag.add_topic(self.resolve_topic_name(name), topic.type, topic.qos)
         except BaseException:
             bag.close()
-            self.path.unlink()
+            shutil.rmtree(self.path)  # ours, created above, nothing recorded
             raise
         self.writer = QueuedBagWriter(bag, max_queue_bytes=int(max_queue_mb * (1 << 20)),
                                       warn=self.get_logger().error)
@@ -153,18 +166,22 @@ class Recorder(Node):
                 event_callbacks=SubscriptionEventCallbacks(matched=self._matched_callback(name)))
         self.get_logger().info(f"recording {len(topics)} topics to {self.path}")
 
-    def _output_path(self, directory: Path, filename: str) -> Path:
+    @staticmethod
+    def _open_bag(directory: Path, bag_name: str, flush_period: float) -> BagDirWriter:
+        """A new bag ``directory/bag_name`` (default name: the UTC time, ``_2``, ... when taken)."""
         directory.mkdir(parents=True, exist_ok=True)
-        if filename:
-            path = directory / filename
-            if path.exists():
-                raise FileExistsError(f"filename: {path} exists; a recording is never overwritten")
-            return path.resolve()
-        path, n = directory / default_filename(), 1
-        while path.exists():  # two recorders started in the same second
-            n += 1
-            path = directory / default_filename().replace(".mcap", f"_{n}.mcap")
-        return path.resolve()
+        if bag_name:
+            try:
+                return BagDirWriter(directory / bag_name, flush_period=flush_period)
+            except FileExistsError:
+                raise FileExistsError(f"bag_name: {directory / bag_name} exists; a recording is never "
+                                      "overwritten") from None
+        name, n = default_bag_name(), 1
+        while True:
+            try:  # mkdir decides: two recorders started in the same second get _2, _3, ...
+                return BagDirWriter(directory / (name if n == 1 else f"{name}_{n}"), flush_period=flush_period)
+            except FileExistsError:
+                n += 1
 
     def _run_metadata(self, topics, flush_period, queue_depth) -> dict:
         now = time.time_ns()
@@ -176,7 +193,7 @@ class Recorder(Node):
             "topics": ",".join(self.resolve_topic_name(t) for t in topics),
             "host": socket.gethostname(),
             "git_commit": git_commit(Path.cwd()),
-            "ros_distro": os.environ.get("ROS_DISTRO", "jazzy"),  # unset with the ros-jazzy-* wheels
+            "ros_distro": ros_distro(),
             "ros_domain_id": os.environ.get("ROS_DOMAIN_ID", "0"),
             "recorder": LIBRARY,
             "flush_period_s": repr(flush_period),
@@ -255,7 +272,7 @@ class Recorder(Node):
         return taken
 
     def finish(self) -> bool:
-        """Write what is queued and the summary, log the counts; False if writing failed."""
+        """Write what is queued, the summary and metadata.yaml, log the counts; False if writing failed."""
         dropped = {name: self.writer.dropped[c] for name, c in self.channels.items() if self.writer.dropped[c]}
         self.writer.put_metadata("recorder", {
             "stop_time_ns": str(time.time_ns()),

@@ -131,6 +131,9 @@ class Episode:
 
     Args:
         artifact: the policy. goal: (2,) m. closed_loop: closed or open loop.
+        plan: (K, M) winch commands, rad, to drive instead of the policy's open-loop rollout
+            (e.g. :func:`tentacle_policy.excitation.excitation_plan`; ``closed_loop`` must be
+            False); the episode then has K steps.
         timing: step timing. max_input_age_s, stale_timeout_s, episode_timeout_s: s.
         reach_tolerance_m: the final distance that counts as reached, m.
         now: s, the start (homing begins).
@@ -138,12 +141,18 @@ class Episode:
 
     def __init__(self, artifact: PolicyArtifact, goal, closed_loop: bool, timing: StepTiming,
                  max_input_age_s: float, stale_timeout_s: float, episode_timeout_s: float,
-                 reach_tolerance_m: float, now: float):
+                 reach_tolerance_m: float, now: float, plan=None):
+        if plan is not None and closed_loop:
+            raise ValueError("plan: a given command plan is open loop; closed_loop must be False")
         self.artifact, self.goal, self.closed_loop = artifact, np.asarray(goal, float), closed_loop
         self.max_input_age_s, self.stale_timeout_s = max_input_age_s, stale_timeout_s
         self.episode_timeout_s, self.reach_tolerance_m = episode_timeout_s, reach_tolerance_m
         self.settle = Settle(timing)
-        self.plan = None if closed_loop else artifact.rollout_model(goal=self.goal)["commands"]
+        if plan is not None:
+            self.plan = np.asarray(plan, dtype=np.float64)
+        else:
+            self.plan = None if closed_loop else artifact.rollout_model(goal=self.goal)["commands"]
+        self.horizon = artifact.horizon if self.plan is None else len(self.plan)
         self.step = -1  # -1: homing; 0..horizon-1: the step whose command is in force
         self.started_at = None
         self.stale_since = None
@@ -173,7 +182,7 @@ class Episode:
             return self._finish(ABORTED, inputs, fault)
         if self.started_at is not None and now - self.started_at > self.episode_timeout_s:
             return self._finish(TIMEOUT, inputs, f"episode_timeout_s ({self.episode_timeout_s:g} s) ran out at "
-                                                 f"step {self.step + 1} of {self.artifact.horizon}")
+                                                 f"step {self.step + 1} of {self.horizon}")
         stale = [k for k, age in inputs.ages(now).items() if age > self.max_input_age_s]
         if stale:
             self.stale_since = now if self.stale_since is None else self.stale_since
@@ -193,10 +202,10 @@ class Episode:
         out = Output()
         if self.step == -1:
             self.started_at, out.started = now, True
-        if self.step + 1 == self.artifact.horizon:
+        if self.step + 1 == self.horizon:
             dist_ok = np.linalg.norm(inputs.end_effector - self.goal) <= self.reach_tolerance_m
             return self._finish(REACHED if dist_ok else TIMEOUT, inputs,
-                                f"{self.artifact.horizon} steps done" + ("" if dist_ok else ", goal not within "
+                                f"{self.horizon} steps done" + ("" if dist_ok else ", goal not within "
                                                                          f"{self.reach_tolerance_m * 1e3:g} mm"))
         self.step += 1
         try:

@@ -28,10 +28,13 @@ import yaml
 from ament_index_python.packages import get_package_share_directory
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
-from tentacle_model import TendonDesign, contract, end_effector, solve
+from tentacle_interfaces import contract
+from tentacle_model import TendonDesign, end_effector, solve
+from tentacle_model.names import joint_names, winch_names
 from tentacle_policy.analysis import (EPISODE_COLUMNS, TABLE1_COLUMNS, TABLE2_COLUMNS, analyze_bags,
                                       format_tables)
 from tentacle_policy.analyze import main
+from tentacle_policy.bag_dir import BagDirWriter, recover_bag
 from tentacle_policy.mcap_writer import BagWriter, recover
 
 REPO = Path(__file__).resolve().parents[3]
@@ -101,7 +104,7 @@ def commands(rng, design, k):
 
 def write_bag(path, design, episodes, *, lag=0.02, step=0.05, rate=100.0, joint_offset=(0.0, 0.0, 0.0),
               winch_offset=(0.0, 0.0), tip_offset=(0.0, 0.0), truth=False, metadata=True, design_topic=False,
-              namespace="/tentacle", chunk_size=1 << 20):
+              namespace="/tentacle", chunk_size=1 << 20, writer=BagWriter):
     """A recording of the model's own rollout with known errors; returns its timeline.
 
     Each episode: START, its commands every ``step`` s, END one step after the last. The
@@ -128,7 +131,7 @@ def write_bag(path, design, episodes, *, lag=0.02, step=0.05, rate=100.0, joint_
     tip = end_effector(theta, design.link_lengths) + to
 
     ns = namespace.rstrip("/")
-    bag = BagWriter(path, chunk_size=chunk_size)
+    bag = writer(path, chunk_size=chunk_size)  # BagDirWriter: path is the bag directory
     names = ["winch_commands", "winch_states", "joint_states", "end_effector", "episode"] + \
         (["true_joint_states"] if truth else []) + (["design"] if design_topic else [])
     ch = {n: bag.add_topic(f"{ns}/{n}", contract.TOPICS[n].type, contract.TOPICS[n].qos) for n in names}
@@ -140,7 +143,7 @@ def write_bag(path, design, episodes, *, lag=0.02, step=0.05, rate=100.0, joint_
     out = []  # (log time, channel, message, type)
     if design_topic:
         out.append((T0 * 10**9, ch["design"], design_msg(design, "synthetic"), contract.TOPICS["design"].type))
-    jn, wn = contract.joint_names(design.num_joints), contract.winch_names(design.num_winches)
+    jn, wn = joint_names(design.num_joints), winch_names(design.num_winches)
     for i, s in enumerate(samples):
         out += [(s + 1_000_000, ch["joint_states"], joint_state(s, jn, theta[i] + jo), None),
                 (s + 1_000_000, ch["winch_states"], joint_state(s, wn, winch[i]), None),
@@ -327,11 +330,34 @@ def test_a_truncated_bag_is_mended_into_the_output_folder_with_a_note(design, tm
     result = analyze_bags([cut], tmp_path / "out")
     assert hashlib.sha256(cut.read_bytes()).hexdigest() == before  # the input is never modified
     assert (tmp_path / "out" / "recovered" / "cut.mcap").exists()
-    (note,) = [n for n in result["notes"] if "unfinished MCAP" in n]
+    (note,) = [n for n in result["notes"] if "unfinished bag" in n]
     assert "cut.mcap" in note and f"{kept} messages kept" in note
     assert result["table1"] and result["episodes"]
     assert "mended" in (tmp_path / "out" / "report.md").read_text()
     analyze_bags([cut], tmp_path / "out")  # a second run replaces its own mended copy
+
+
+def test_bag_directories_are_analysed_and_a_killed_one_is_mended(design, tmp_path):
+    eps = standard_episodes(design, seed=4)
+    write_bag(tmp_path / "file.mcap", design, eps, chunk_size=8192)
+    write_bag(tmp_path / "full", design, eps, chunk_size=8192, writer=BagDirWriter)
+    as_file = analyze_bags([tmp_path / "file.mcap"], tmp_path / "o1")
+    as_dir = analyze_bags([tmp_path / "full"], tmp_path / "o2")  # read through its metadata.yaml
+    assert as_dir["table1"] == as_file["table1"] and as_dir["table2"] == as_file["table2"]
+    assert {r["bag"] for r in as_dir["episodes"]} == {"full"}
+    # a killed recorder's bag: no metadata.yaml yet, the MCAP cut inside a chunk
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    data = (tmp_path / "full" / "full_0.mcap").read_bytes()
+    (killed / "killed_0.mcap").write_bytes(data[: int(0.7 * len(data))])
+    kept = recover_bag(killed, tmp_path / "reference")
+    result = analyze_bags([killed], tmp_path / "out")
+    assert sorted(p.name for p in killed.iterdir()) == ["killed_0.mcap"]  # the input is never modified
+    assert (tmp_path / "out" / "recovered" / "killed" / "metadata.yaml").exists()
+    (note,) = [n for n in result["notes"] if "unfinished bag" in n]
+    assert str(killed) in note and f"{kept} messages kept" in note and "recover_bag" in note
+    assert result["episodes"] and result["table1"]
+    analyze_bags([killed], tmp_path / "out")  # a second run replaces its own mended copy
 
 
 def test_bad_input_exits_2_naming_the_file_without_a_traceback(design, tmp_path, capsys):
@@ -385,13 +411,13 @@ def test_a_recorded_sim_rollout_shows_the_sims_noise(ros, launch, tmp_path, desi
     from sensor_msgs.msg import JointState
     from tentacle_interfaces.msg import Episode
 
-    from tentacle_model.ros_convert import winch_command
+    from tentacle_model.ros.convert import winch_command
 
     sigma = 0.002
     sim = launch("tentacle_model", "sim_node", "--ros-args", "-r", f"__ns:={NS}", "-p", f"angle_noise_std:={sigma}",
                  "-p", "publish_rate:=100.0", "-p", "seed:=3")
     recorder = launch("tentacle_policy", "recorder", "--ros-args", "-r", f"__ns:={NS}",
-                      "-p", f"output_dir:={tmp_path}", "-p", "filename:=sim.mcap")
+                      "-p", f"output_dir:={tmp_path}", "-p", "bag_name:=sim")
     node = ros.node
     cmd_pub = node.create_publisher(JointState, f"{NS}/winch_commands", contract.qos_profile("winch_commands"))
     ep_pub = node.create_publisher(Episode, f"{NS}/episode", contract.qos_profile("episode"))
@@ -447,7 +473,7 @@ def test_a_recorded_sim_rollout_shows_the_sims_noise(ros, launch, tmp_path, desi
     assert cmd_pub.wait_for_all_acked(Duration(seconds=10)) and ep_pub.wait_for_all_acked(Duration(seconds=10))
     assert recorder.stop(signal.SIGINT) == 0, recorder.log_path.read_text()
 
-    result = analyze_bags([tmp_path / "sim.mcap"], tmp_path / "out")
+    result = analyze_bags([tmp_path / "sim"], tmp_path / "out")  # the recorder's bag directory
     assert [(r["episode_id"], r["mode"], r["outcome"]) for r in result["episodes"]] == [
         (1, "open", "reached"), (2, "closed", "reached"), (3, "open", "reached")]
     rows = {(r["mode"], r["kind"]): r for r in result["table2"]}

@@ -10,9 +10,9 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.typesys import Stores, get_typestore
 
-from tentacle_model import contract
+from tentacle_interfaces import contract
 from tentacle_policy import ros2msg
-from tentacle_policy.mcap_writer import BagWriter, QueuedBagWriter, recover
+from tentacle_policy.mcap_writer import BagWriter, QueuedBagWriter, recover, type_hash
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 T = STORE.types
@@ -82,6 +82,9 @@ def test_bag_is_rosbag2_layout_and_decodes_with_rosbags(tmp_path):
         assert {s.name: s.encoding for s in summary.schemas.values()} == {
             "sensor_msgs/msg/JointState": "ros2msg", "geometry_msgs/msg/PointStamped": "ros2msg"}
         assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+        assert {c.topic: c.metadata["topic_type_hash"] for c in summary.channels.values()} == {
+            "/tentacle/joint_states": type_hash("sensor_msgs/msg/JointState"),
+            "/tentacle/goal": type_hash("geometry_msgs/msg/PointStamped")}
         assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
         assert summary.statistics.message_count == 55
         seqs = {}

@@ -5,7 +5,8 @@ import threading
 import numpy as np
 import pytest
 
-from tentacle_model import contract
+from tentacle_interfaces import contract
+from tentacle_model.names import joint_names, winch_names
 from tentacle_policy.artifact import PolicyArtifact
 
 NS = "/tentacle"
@@ -137,7 +138,7 @@ def test_a_design_of_another_digest_is_refused(launch, graph):
 
 
 def test_bad_parameters_exit_1_naming_them(launch):
-    for param, text in (("mode:=sideways", "mode: must be 'closed' or 'open'"),
+    for param, text in (("mode:=sideways", "mode: must be 'closed', 'open' or 'excitation'"),
                         ("max_input_age_s:=-1.0", "max_input_age_s: must be a finite number > 0"),
                         ("goal:=[0.1, 0.1]", "does not observe the goal")):
         proc = start_policy(launch, "e2_stage1_direct", param)
@@ -153,8 +154,8 @@ class Plant:
         from sensor_msgs.msg import JointState
         from geometry_msgs.msg import PointStamped
         from tentacle_interfaces.msg import TendonDesign
-        from tentacle_model.ros_convert import design_to_msg
-        from tentacle_model.sim_node import SimTentacle
+        from tentacle_model.ros.convert import design_to_msg
+        from tentacle_model.sim_chain import SimTentacle
 
         node = ros.node
         self.sim, self.node = SimTentacle(design), node
@@ -179,8 +180,8 @@ class Plant:
             joints[1] = math.nan
         if self.mode == "beyond_limit":
             winches[:] = 7.0  # beyond the 2π winch limit: increments from here must be clipped
-        js = self.JointState(name=contract.joint_names(3), position=joints.tolist())
-        ws = self.JointState(name=contract.winch_names(2), position=winches.tolist())
+        js = self.JointState(name=joint_names(3), position=joints.tolist())
+        ws = self.JointState(name=winch_names(2), position=winches.tolist())
         js.header.stamp = ws.header.stamp = stamp
         ee = self.PointStamped()
         ee.header.stamp, ee.header.frame_id = stamp, "base"

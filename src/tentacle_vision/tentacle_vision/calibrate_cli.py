@@ -1,28 +1,50 @@
 """tentacle-vision-calibrate: write the vision calibration files.
 
   tentacle-vision-calibrate intrinsics --images 'captures/board_*.png' \
-      [--board config/vision/charuco_board.yaml] [--output config/vision/camera_info.yaml]
+      [--board config/vision/charuco_board.yaml] [--output OUT]
       camera intrinsics (K, plumb_bob distortion) from views of a ChArUco board, as a ROS
-      camera_info YAML.
+      camera_info YAML (default OUT: $TENTAMORPH_HOME/vision/camera_info.yaml).
   tentacle-vision-calibrate tags --image straight_*.png [--camera config/vision/camera_info.yaml]
       [--tags config/vision/tags.yaml] [--design config/designs/paper_initial.yaml]
-      [--output config/vision/tag_calibration.yaml]
+      [--output OUT]
       table plane, base frame, joint offsets and link frames from frames of the chain
-      held straight and still (all joint angles 0).
+      held straight and still (all joint angles 0) (default OUT:
+      $TENTAMORPH_HOME/vision/tag_calibration.yaml).
+
+Input files: a relative path is taken from the working directory, then from the share
+directory that ships it (tentacle_model.paths.resolve_input). Outputs never go into a share
+directory: $TENTAMORPH_HOME defaults to ${ROS_HOME:-~/.ros}/tentamorph; use a written file
+with the estimator's camera_info_file / calibration_file parameters.
 """
 from __future__ import annotations
 
 import argparse
 import glob
 import sys
+from pathlib import Path
 
 import cv2
 
 from tentacle_model import TendonDesign
+from tentacle_model.paths import DESIGNS, VISION, resolve_inputs, user_output_dir
 
 from .calibration import BoardSpec, CalibrationError, calibrate_intrinsics, calibrate_tags
 from .camera import CameraError, CameraModel
 from .layout import LayoutError, TagLayout
+
+
+def _resolve_files(args) -> None:
+    """Inputs found from any directory, the output defaulted outside any share (module docstring)."""
+    resolve_inputs(vars(args), {"board": VISION, "camera": VISION, "tags": VISION, "design": DESIGNS}, "--{}")
+    if not args.output:
+        name = "camera_info.yaml" if args.command == "intrinsics" else "tag_calibration.yaml"
+        args.output = str(user_output_dir("vision") / name)
+
+
+def _output(args) -> str:
+    """The output path, its folder made now that there is something to write."""
+    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+    return args.output
 
 
 def main(argv=None) -> int:
@@ -32,7 +54,7 @@ def main(argv=None) -> int:
     p = sub.add_parser("intrinsics", help="camera intrinsics from ChArUco board views")
     p.add_argument("--images", required=True, help="glob of the board images")
     p.add_argument("--board", default="config/vision/charuco_board.yaml")
-    p.add_argument("--output", default="config/vision/camera_info.yaml")
+    p.add_argument("--output", help="camera_info YAML to write (default $TENTAMORPH_HOME/vision/camera_info.yaml)")
     p.add_argument("--name", default="overhead", help="camera_name in the YAML")
     p.add_argument("--fit-k3", action="store_true", help="also fit k3 (default: k3 = 0)")
     t = sub.add_parser("tags", help="tag offsets and base frame from one straight capture")
@@ -40,9 +62,10 @@ def main(argv=None) -> int:
     t.add_argument("--camera", default="config/vision/camera_info.yaml")
     t.add_argument("--tags", default="config/vision/tags.yaml")
     t.add_argument("--design", default="config/designs/paper_initial.yaml")
-    t.add_argument("--output", default="config/vision/tag_calibration.yaml")
+    t.add_argument("--output", help="calibration YAML to write (default $TENTAMORPH_HOME/vision/tag_calibration.yaml)")
     args = parser.parse_args(argv)
     try:
+        _resolve_files(args)
         if args.command == "intrinsics":
             files = sorted(glob.glob(args.images))
             if not files:
@@ -50,7 +73,7 @@ def main(argv=None) -> int:
             frames = [f for f in (cv2.imread(path, cv2.IMREAD_GRAYSCALE) for path in files) if f is not None]
             res = calibrate_intrinsics(frames, BoardSpec.from_yaml(args.board), name=args.name,
                                        fix_k3=not args.fit_k3)
-            res.camera.to_yaml(args.output, comment=(
+            res.camera.to_yaml(_output(args), comment=(
                 f"tentacle-vision-calibrate intrinsics: {res.views_used} of {len(files)} views, "
                 f"{res.corners_used} ChArUco corners, reprojection RMS {res.rms_px:.3f} px"))
             k = res.camera.camera_matrix
@@ -69,7 +92,7 @@ def main(argv=None) -> int:
                                  design.link_lengths)
             res.calibration.meta.update({"images": args.image, "camera": args.camera, "tags": args.tags,
                                          "design": args.design})
-            res.calibration.to_yaml(args.output, comment=(
+            res.calibration.to_yaml(_output(args), comment=(
                 "tentacle-vision-calibrate tags: table plane, base frame, joint offsets (rad) and link frames\n"
                 "(m, m, rad) measured from one capture of the straight chain. Regenerate, do not edit."))
             print(f"wrote {args.output}: joint offsets {[round(float(v), 5) for v in res.calibration.joint_offsets]} "

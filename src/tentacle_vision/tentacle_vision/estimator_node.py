@@ -19,12 +19,20 @@ An image file of ``source: images`` that does not decode is skipped and counted 
 joint_states or end_effector in this namespace is a log warning naming it and a WARN
 (``other_publishers``) until it is gone.
 
+Frames: each published estimate also goes to ``/tf`` (base -> link_1 .. link_N -> tip at the
+estimated angles, stamped like joint_states), the design's URDF is latched on
+``robot_description`` and the calibrated camera pose on ``/tf_static`` (base ->
+``camera_optical_frame``, from ``calibration_file``); see :mod:`tentacle_model.ros.chain_tf`.
+
 Parameters (defaults): source (topic), device (0), path (''), frame_rate (30.0 Hz,
 playback pace of files; 0 = as fast as processed), wait_for_subscribers (0: before the
 first frame of its own source, wait until joint_states has this many subscribers),
 camera_info_file (config/vision/camera_info.yaml), tags_file (config/vision/tags.yaml),
 calibration_file (config/vision/tag_calibration.yaml), design_file
-(config/designs/paper_initial.yaml), frame_id (camera), debug_image (false).
+(config/designs/paper_initial.yaml), frame_id (camera), debug_image (false). The file
+parameters follow :func:`tentacle_model.paths.resolve_input`: a relative path is taken from
+the working directory, then from the share directory that ships it (tentacle_vision,
+tentacle_model for the design), so the defaults work from any directory.
 """
 from __future__ import annotations
 
@@ -43,13 +51,21 @@ from rclpy.time import Time
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
-from tentacle_model import contract, forward_kinematics
-from tentacle_model.node_main import DropLog, all_finite, spin_node
-from tentacle_model.topic_owner import TopicOwner
+from tentacle_interfaces import contract
+from tentacle_model import forward_kinematics
+from tentacle_model.frames import BASE_FRAME, CAMERA_OPTICAL_FRAME, inverse_transform
+from tentacle_model.names import joint_names
+from tentacle_model.ros.node_main import DropLog, all_finite, spin_node
+from tentacle_model.ros.params import declare
+from tentacle_model.paths import DESIGNS, VISION, resolve_inputs
+from tentacle_model.ros.chain_tf import ChainTf, static_publisher, transform
+from tentacle_model.ros.topic_owner import TopicOwner
 
 from .camera import CameraModel
 from .estimator import IMPLAUSIBLE, MISSING, Estimate, estimator_from_files
 from .images import array_to_image, camera_from_msg, camera_info_msg, frame_size_problem, image_to_array
+from .layout import TagCalibration
+from .yamlio import read_design
 from .sources import SourceError, open_source
 
 DEBUG_TOPIC = "image_annotated"
@@ -79,22 +95,34 @@ class Tally:
                 self.implausible += 1
 
 
+# file parameters -> what ships them (tentacle_model.paths)
+FILE_PARAMS = {"camera_info_file": VISION, "tags_file": VISION, "calibration_file": VISION, "design_file": DESIGNS}
+
+
 class JointEstimatorNode(Node):
     def __init__(self):
         super().__init__("joint_estimator")
-        p = {name: self.declare_parameter(name, default).value for name, default in (
-            ("source", "topic"), ("device", 0), ("path", ""), ("frame_rate", 30.0),
-            ("wait_for_subscribers", 0), ("camera_info_file", "config/vision/camera_info.yaml"),
-            ("tags_file", "config/vision/tags.yaml"), ("calibration_file", "config/vision/tag_calibration.yaml"),
-            ("design_file", "config/designs/paper_initial.yaml"), ("frame_id", "camera"), ("debug_image", False))}
+        p = {name: declare(self, name, default, description, **rule) for name, default, description, rule in (
+            ("source", "topic", "where frames come from: topic | device | video | images", {}),
+            ("device", 0, "V4L2 camera index (source device)", {"minimum": 0}),
+            ("path", "", "video file (source video) or image glob (source images)", {}),
+            ("frame_rate", 30.0, "playback pace of files (0 = as fast as processed)", {"unit": "Hz", "minimum": 0.0}),
+            ("wait_for_subscribers", 0, "before the first frame of its own source, wait for this many "
+             "joint_states subscribers", {"minimum": 0}),
+            ("camera_info_file", "config/vision/camera_info.yaml", "camera intrinsics YAML ('' = the "
+             "camera_info topic, source topic only)", {}),
+            ("tags_file", "config/vision/tags.yaml", "tag map YAML", {}),
+            ("calibration_file", "config/vision/tag_calibration.yaml", "tag calibration YAML", {}),
+            ("design_file", "config/designs/paper_initial.yaml", "design YAML of the observed chain", {}),
+            ("frame_id", "camera", "frame_id of the images it publishes", {}),
+            ("debug_image", False, "also publish image_annotated", {}))}
         if p["source"] not in ("topic", "device", "video", "images"):
             raise ValueError(f"parameter source: must be topic, device, video or images, got {p['source']!r}")
         if p["source"] in ("video", "images") and not p["path"]:
             raise ValueError(f"parameter path: required for source {p['source']}")
-        if not p["frame_rate"] >= 0:
-            raise ValueError(f"parameter frame_rate: must be >= 0 Hz, got {p['frame_rate']}")
         if p["source"] != "topic" and not p["camera_info_file"]:
             raise ValueError("parameter camera_info_file: required when the node owns the camera")
+        resolve_inputs(p, FILE_PARAMS, "parameter {}")  # shipped defaults found from any directory
         self.p = p
         self.tally = Tally()
         self._drops = DropLog(self.get_logger())
@@ -111,6 +139,12 @@ class JointEstimatorNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos("/diagnostics"))
         self.debug_pub = self.create_publisher(Image, DEBUG_TOPIC, contract.qos_profile(DEBUG_TOPIC)) \
             if p["debug_image"] else None
+        # The rig's and the emulated graph's robot model (no sim node there): the estimated chain
+        # on /tf, the design on robot_description, the calibrated camera on /tf_static.
+        self.chain_tf = ChainTf(self)
+        self.chain_tf.set_design(read_design(p["design_file"]))
+        self._static_tf = static_publisher(self, [camera_transform(
+            TagCalibration.from_yaml(p["calibration_file"]), self.get_clock().now().to_msg())])
         self.create_timer(1.0, self.publish_diagnostics)
         self._stop = threading.Event()
         self._thread = None
@@ -211,8 +245,8 @@ class JointEstimatorNode(Node):
     def publish_estimate(self, est: Estimate, stamp):
         js = JointState()
         js.header.stamp = stamp
-        js.header.frame_id = contract.BASE_FRAME
-        js.name = contract.joint_names(len(est.joint_angles))
+        js.header.frame_id = BASE_FRAME
+        js.name = joint_names(len(est.joint_angles))
         js.position = [float(v) for v in est.joint_angles]
         self.joint_pub.publish(js)
         ee = PointStamped()
@@ -220,6 +254,8 @@ class JointEstimatorNode(Node):
         ee.point = Point(x=float(est.end_effector[0]), y=float(est.end_effector[1]), z=0.0)
         self.ee_pub.publish(ee)
         self.marker_pub.publish(chain_markers(est.joint_angles, self.estimator.link_lengths, stamp))
+        self.chain_tf.update(est.joint_angles)
+        self.chain_tf.publish(stamp)
 
     def publish_diagnostics(self):
         t = self.tally
@@ -251,6 +287,13 @@ class JointEstimatorNode(Node):
             self._thread.join(timeout=2.0)
 
 
+def camera_transform(calibration: TagCalibration, stamp):
+    """base -> camera_optical_frame (a TransformStamped): the camera where the tag calibration
+    saw it; its ``camera_from_plane`` is the base frame in the camera's optical frame."""
+    translation, quaternion = inverse_transform(calibration.camera_from_plane)
+    return transform(BASE_FRAME, CAMERA_OPTICAL_FRAME, translation, quaternion, stamp)
+
+
 def chain_markers(joint_angles, link_lengths, stamp) -> MarkerArray:
     """The estimated chain as a line strip with joint spheres, in frame base (m)."""
     pts = forward_kinematics(np.asarray(joint_angles), np.asarray(link_lengths))
@@ -258,7 +301,7 @@ def chain_markers(joint_angles, link_lengths, stamp) -> MarkerArray:
     joints = Marker(ns="vision_chain", id=1, type=Marker.SPHERE_LIST, action=Marker.ADD)
     for m, scale, rgb in ((line, 0.008, (0.1, 0.6, 1.0)), (joints, 0.016, (1.0, 0.5, 0.1))):
         m.header.stamp = stamp
-        m.header.frame_id = contract.BASE_FRAME
+        m.header.frame_id = BASE_FRAME
         m.pose.orientation.w = 1.0
         m.scale.x = m.scale.y = m.scale.z = scale
         m.color.r, m.color.g, m.color.b, m.color.a = (*rgb, 1.0)

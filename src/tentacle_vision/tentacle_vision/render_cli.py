@@ -18,6 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from tentacle_model.paths import DESIGNS, VISION, resolve_inputs
+
 from .calibration import BoardSpec
 from .camera import CameraModel
 from .renderer import Renderer, render_charuco, scene_from_files
@@ -75,6 +77,8 @@ def main(argv=None) -> int:
     v.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     try:
+        # shipped inputs found from any directory (tentacle_model.paths)
+        resolve_inputs(vars(args), {"board": VISION, "camera": VISION, "tags": VISION, "design": DESIGNS}, "--{}")
         if args.command == "board":
             spec = BoardSpec.from_yaml(args.board)
             img = spec.board().generateImage((spec.squares_x * args.px_per_square, spec.squares_y * args.px_per_square),

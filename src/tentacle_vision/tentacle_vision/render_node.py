@@ -12,7 +12,8 @@ Parameters (defaults): camera_info_file (config/vision/camera_info.yaml), tags_f
 camera_height (0.6 m), camera_x (0.17 m), camera_y (0.0 m), tilt_x, tilt_y (0.0 rad),
 noise_sigma (2.0 grey levels), blur_sigma (0.6 px), seed (0), trajectory_file (''),
 loop (false), max_rate (30.0 Hz: subscription mode renders at most this often),
-frame_id (camera).
+frame_id (camera). The file parameters follow :func:`tentacle_model.paths.resolve_input`
+(working directory, then the shipping package's share directory).
 """
 from __future__ import annotations
 
@@ -25,8 +26,11 @@ from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
-from tentacle_model import contract
-from tentacle_model.node_main import spin_node
+from tentacle_interfaces import contract
+from tentacle_model.names import joint_names
+from tentacle_model.paths import DESIGNS, VISION, resolve_inputs
+from tentacle_model.ros.node_main import spin_node
+from tentacle_model.ros.params import declare
 
 from .images import array_to_image, camera_info_msg
 from .renderer import Renderer, scene_from_files
@@ -36,16 +40,24 @@ from .trajectory import TrajectoryError, load_trajectory
 class RenderPublisher(Node):
     def __init__(self):
         super().__init__("render_publisher")
-        p = {name: self.declare_parameter(name, default).value for name, default in (
-            ("camera_info_file", "config/vision/camera_info.yaml"), ("tags_file", "config/vision/tags.yaml"),
-            ("design_file", "config/designs/paper_initial.yaml"), ("camera_height", 0.6), ("camera_x", 0.17),
-            ("camera_y", 0.0), ("tilt_x", 0.0), ("tilt_y", 0.0), ("noise_sigma", 2.0), ("blur_sigma", 0.6),
-            ("seed", 0), ("trajectory_file", ""), ("loop", False), ("max_rate", 30.0), ("frame_id", "camera"))}
-        if not p["camera_height"] > 0:
-            raise ValueError(f"parameter camera_height: must be > 0 m, got {p['camera_height']}")
-        for name in ("noise_sigma", "blur_sigma", "max_rate"):
-            if not p[name] >= 0:
-                raise ValueError(f"parameter {name}: must be >= 0, got {p[name]}")
+        p = {name: declare(self, name, default, description, **rule) for name, default, description, rule in (
+            ("camera_info_file", "config/vision/camera_info.yaml", "camera intrinsics YAML", {}),
+            ("tags_file", "config/vision/tags.yaml", "tag map YAML (tag ids, sizes, poses on the links)", {}),
+            ("design_file", "config/designs/paper_initial.yaml", "design YAML of the rendered chain", {}),
+            ("camera_height", 0.6, "height of the optical centre above the table", {"unit": "m", "positive": True}),
+            ("camera_x", 0.17, "camera position x in frame base", {"unit": "m"}),
+            ("camera_y", 0.0, "camera position y in frame base", {"unit": "m"}),
+            ("tilt_x", 0.0, "camera rotation about its own x axis", {"unit": "rad"}),
+            ("tilt_y", 0.0, "camera rotation about its own y axis", {"unit": "rad"}),
+            ("noise_sigma", 2.0, "sensor noise, standard deviation", {"unit": "grey levels", "minimum": 0.0}),
+            ("blur_sigma", 0.6, "Gaussian blur of the optics", {"unit": "px", "minimum": 0.0}),
+            ("seed", 0, "seed of the sensor noise (plus the frame count)", {"minimum": 0}),
+            ("trajectory_file", "", "CSV t,joint_1,... played at its own times ('' = render joint_states)", {}),
+            ("loop", False, "repeat trajectory_file", {}),
+            ("max_rate", 30.0, "joint_states mode renders at most this often", {"unit": "Hz", "minimum": 0.0}),
+            ("frame_id", "camera", "frame_id of image_raw and camera_info", {}))}
+        resolve_inputs(p, {"camera_info_file": VISION, "tags_file": VISION, "design_file": DESIGNS},
+                       "parameter {}")  # shipped defaults found from any directory
         self.p = p
         self.scene = scene_from_files(p["camera_info_file"], p["tags_file"], p["design_file"],
                                       camera_height=p["camera_height"], camera_xy=(p["camera_x"], p["camera_y"]),
@@ -85,7 +97,7 @@ class RenderPublisher(Node):
         self.publish(angles, self.get_clock().now().to_msg())
 
     def on_joint_state(self, msg: JointState):
-        names = contract.joint_names(self.num_joints)
+        names = joint_names(self.num_joints)
         try:
             index = [list(msg.name).index(n) for n in names]
             angles = np.array([msg.position[i] for i in index], dtype=np.float64)

@@ -12,7 +12,9 @@ from geometry_msgs.msg import PointStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from visualization_msgs.msg import MarkerArray
 
-from tentacle_model import contract, end_effector
+from tentacle_interfaces import contract
+from tentacle_model import end_effector
+from tentacle_model.names import joint_names
 from tentacle_vision.renderer import Occluder
 
 NS = ["--ros-args", "-r", "__ns:=/tentacle"]
@@ -96,7 +98,7 @@ def test_emulated_rig_render_publisher_to_estimator(launch, ros, design):
 
     def send():
         theta = rng.uniform(-0.8, 0.8, 3)
-        msg = JointState(name=contract.joint_names(3), position=[float(v) for v in theta])
+        msg = JointState(name=joint_names(3), position=[float(v) for v in theta])
         msg.header.stamp = ros.node.get_clock().now().to_msg()
         sent[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = theta
         truth_pub.publish(msg)

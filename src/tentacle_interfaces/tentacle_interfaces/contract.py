@@ -18,20 +18,20 @@ worthless and must never stall the camera. ``design`` and ``goal`` are
 TRANSIENT_LOCAL with depth 1 (latched), so a node that starts late still learns the
 hardware and the current goal.
 
-The rules for a ``winch_commands`` message are here too (:func:`parse_winch_command`,
-:func:`clamp_to_limits`): the sim and the driver accept exactly the same commands.
+Those names are the model's (:mod:`tentacle_model.names`: ``joint_names``, ``winch_names``;
+:mod:`tentacle_model.frames`: ``BASE_FRAME`` and the other frames), as are the rules of a
+``winch_commands`` message (:mod:`tentacle_model.commands`): the pure model uses them with
+no ROS installed.
 
-This module imports no ROS: :func:`qos_profile` imports rclpy only when called.
+Installed with the generated messages (``tentacle_interfaces.contract``, CMakeLists.txt),
+so every package's ROS side imports it without depending on another package's nodes. It
+imports nothing but the standard library: :func:`qos_profile` imports rclpy only when called.
 """
 from __future__ import annotations
 
 import dataclasses
-import math
-
-import numpy as np
 
 NAMESPACE = "/tentacle"
-BASE_FRAME = "base"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,59 +100,6 @@ SERVICES = {
 # What the recorder takes by default: the contract's topics but the camera streams.
 RECORDED_BY_DEFAULT = tuple(n for n in TOPICS
                             if n not in ("image_raw", "camera_info", "image_annotated", "/diagnostics"))
-
-
-def joint_names(num_joints: int) -> list[str]:
-    return [f"joint_{j + 1}" for j in range(num_joints)]
-
-
-def winch_names(num_winches: int) -> list[str]:
-    return [f"winch_{i + 1}" for i in range(num_winches)]
-
-
-class CommandError(ValueError):
-    """A winch command that must not reach the model or a motor; the message names the
-    field and the rule it breaks."""
-
-
-def parse_winch_command(names, positions, num_winches: int) -> np.ndarray:
-    """Winch angles θ_A (M,) in rad, in winch order, from a command's names and positions.
-
-    The names must be exactly ``winch_1``..``winch_M`` once each, in any order (positions
-    are mapped by name), or empty with exactly M positions in winch order. Every position
-    must be finite. Velocity and effort of a command are not used.
-
-    Raises:
-        CommandError: naming the field and the rule the command breaks.
-    """
-    expected = winch_names(num_winches)
-    names, positions = list(names), list(positions)
-    if not names:
-        if len(positions) != num_winches:
-            raise CommandError(f"winch_commands: position must have {num_winches} values (one per winch, "
-                               f"in order) when name is empty, got {len(positions)}")
-        by_name = dict(zip(expected, positions))
-    else:
-        if len(names) != len(positions):
-            raise CommandError(f"winch_commands: name has {len(names)} entries but position has "
-                               f"{len(positions)}; they must match")
-        if sorted(names) != sorted(expected):
-            raise CommandError(f"winch_commands: name must list {expected} once each (any order), got {names}")
-        by_name = dict(zip(names, positions))
-    angles = np.array([float(by_name[n]) for n in expected])
-    bad = [n for n, v in zip(expected, angles) if not math.isfinite(v)]
-    if bad:
-        raise CommandError(f"winch_commands: position of {', '.join(bad)} is not finite "
-                           f"({', '.join(str(by_name[n]) for n in bad)}); every position must be finite")
-    return angles
-
-
-def clamp_to_limits(winch_angles, winch_limits) -> tuple[np.ndarray, list[int]]:
-    """Winch angles (M,) rad clipped to ``winch_limits`` (M, 2) rad, and the indices clipped."""
-    angles = np.asarray(winch_angles, dtype=np.float64)
-    limits = np.asarray(winch_limits, dtype=np.float64)
-    clamped = np.clip(angles, limits[:, 0], limits[:, 1])
-    return clamped, np.flatnonzero(clamped != angles).tolist()
 
 
 def qos_profile(topic: str):

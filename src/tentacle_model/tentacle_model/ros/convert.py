@@ -17,8 +17,8 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from tentacle_interfaces.msg import TendonDesign as TendonDesignMsg
 
-from . import contract
-from .design import FIELDS, MAX_JOINTS, MAX_WINCHES, DesignError, TendonDesign
+from ..names import winch_names
+from ..design import FIELDS, MAX_JOINTS, MAX_WINCHES, DesignError, TendonDesign
 
 #: Fields flattened row-major in the message, and their shape in terms of (M, N).
 _MATRIX_SHAPES = {
@@ -101,5 +101,5 @@ def winch_command(winch_angles, stamp=None, names: Sequence[str] | None = None) 
     """
     angles = [float(x) for x in winch_angles]
     msg = joint_state(stamp if stamp is not None else JointState().header.stamp,
-                      contract.winch_names(len(angles)) if names is None else names, angles)
+                      winch_names(len(angles)) if names is None else names, angles)
     return msg

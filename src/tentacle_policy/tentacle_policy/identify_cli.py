@@ -1,0 +1,251 @@
+"""``ros2 run tentacle_policy identify BAG... --design DESIGN.yaml --out DIR``: the built robot from its bags.
+
+Reads the recorded episodes (an excitation run, :mod:`tentacle_policy.excitation`, shows the
+whole workspace; policy episodes count too), takes one settled sample per control step (the
+last camera sample before the next command, as Table II (b) does, with the measured winch
+angles at its stamp), fits the build by least squares through the exact model
+(:mod:`tentacle_policy.identify`) and writes into DIR:
+
+* ``identified.yaml``: a valid TendonDesign of the build, its meta naming the source bags,
+  the method, the residuals and the camera joint offsets;
+* ``report.md``: fitted values with their Jacobian and bootstrap uncertainties (and, with
+  ``--truth``, the true values), which parameters the data do not constrain (singular values,
+  null directions, strong correlations), residuals before and after per joint and at the tip,
+  winding against unwinding, and the hysteresis floor;
+* ``residuals.png`` (measured against model, before and after) and ``singular_values.png``.
+
+Bad input: a message naming the file or flag and the rule, exit code 2. No rclpy.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from tentacle_model import DesignError, TendonDesign
+from tentacle_policy.analysis import pair_episodes
+from tentacle_policy.analysis_report import _figure, _save
+from tentacle_policy.bag_reader import AnalysisError, BagData, read_bag
+from tentacle_policy.identify import (DEFAULT_FREE, GROUPS, Fit, IdentifyError, Samples, bootstrap, fit,
+                                      hysteresis_floor, identifiability, residuals, values_of)
+
+CORRELATION_REPORTED = 0.9
+
+
+def samples_from_bag(bag: BagData, episode_offset: int = 0, only_excitation: bool = False) -> Samples:
+    """One settled sample per command step of every complete episode of ``bag``."""
+    rows = []
+    for n, ep in enumerate(pair_episodes(bag)):
+        if not ep.complete or (only_excitation and ep.mode != "excitation"):
+            continue
+        sel = (bag.commands.t >= ep.t_start) & (bag.commands.t < ep.t_end)
+        t_c, cmds = bag.commands.t[sel], bag.commands.values[sel]
+        prev = np.zeros(cmds.shape[1])  # every episode starts from the start state θ_A = 0
+        for k in range(len(t_c)):
+            last = k == len(t_c) - 1
+            stop = ep.t_end if last else t_c[k + 1]
+            j = bag.joints.last_in(t_c[k], stop, include_stop=last)
+            winding = bool((cmds[k] - prev).sum() > 0)
+            prev = cmds[k]
+            if j < 0:
+                continue
+            t = bag.joints.t[j:j + 1]
+            winch = bag.winches.interpolate(t)[0]
+            p = bag.tip.last_in(t_c[k], stop, include_stop=last)
+            tip = bag.tip.values[p] if p >= 0 else np.full(2, np.nan)
+            if np.all(np.isfinite(winch)) and np.all(np.isfinite(bag.joints.values[j])):
+                rows.append((winch, bag.joints.values[j], tip, episode_offset + n, winding, cmds[k]))
+    if not rows:
+        raise AnalysisError(f"{bag.path}: no settled samples (no complete episode with commands and joint_states"
+                            f"{' of an excitation run' if only_excitation else ''})")
+    cols = list(zip(*rows))
+    return Samples(np.array(cols[0]), np.array(cols[1]), np.array(cols[2]), np.array(cols[3], dtype=int),
+                   np.array(cols[4], dtype=bool), np.array(cols[5]))
+
+
+def _plot_residuals(design, fit_: Fit, samples: Samples, path: Path) -> Path:
+    import torch
+
+    from tentacle_policy.identify import predict
+    fig = _figure(10, 3.4)
+    drawing = values_of(design, np.zeros(design.num_joints))
+    with torch.no_grad():
+        before = predict(design, drawing, samples.winch_angles)[0].numpy()
+        after = predict(design, fit_.values, samples.winch_angles)[0].numpy()
+    for j in range(design.num_joints):
+        ax = fig.add_subplot(1, design.num_joints, j + 1)
+        ax.plot(samples.joint_angles[:, j], before[:, j], ".", ms=3, label="drawing", alpha=0.6)
+        ax.plot(samples.joint_angles[:, j], after[:, j], ".", ms=3, label="identified", alpha=0.6)
+        lo, hi = samples.joint_angles[:, j].min(), samples.joint_angles[:, j].max()
+        ax.plot([lo, hi], [lo, hi], "k-", lw=0.6)
+        ax.set_title(f"joint {j + 1}: model vs measured (rad)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def _plot_singular_values(s: np.ndarray, path: Path) -> Path:
+    fig = _figure(5, 3)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.semilogy(np.arange(1, len(s) + 1), np.maximum(s, 1e-18), "o-")
+    ax.set_xlabel("index", fontsize=8)
+    ax.set_ylabel("singular value (σ per tolerance step)", fontsize=8)
+    ax.set_title("scaled Jacobian, every parameter free", fontsize=8)
+    ax.tick_params(labelsize=7)
+    return _save(fig, path)
+
+
+def _fmt(v: float, group: str) -> str:
+    return f"{v:.4f}" if group == "joint_offsets" else f"{1e3 * v:.4f}"
+
+
+def write_report(out: Path, design: TendonDesign, fit_: Fit, samples: Samples, bags: list[str], boot: np.ndarray,
+                 ident, floor: tuple, truth: TendonDesign | None, wall: dict) -> Path:
+    lines = ["# Identification of the built robot", "",
+             f"Bags: {', '.join(bags)}. {len(samples.winch_angles)} settled samples from "
+             f"{len(np.unique(samples.episode))} episode(s). Method: Levenberg-Marquardt on the exact model's "
+             f"Jacobian (torch forward mode), {fit_.iterations} iterations, converged: {fit_.converged}. "
+             f"Noise scales from the residuals: σ_J = {fit_.sigma_joint_rad:.4g} rad, "
+             f"σ_tip = {1e3 * fit_.sigma_tip_m:.3g} mm.", "",
+             "Units: radii, lengths and l_pre in mm, camera offsets δ in rad. The winch radii R^A are held at the "
+             "drawing (the gauge: R^A_i and the row R^F_i scale together without changing any joint angle), so R^F "
+             "is identified relative to the drawn R^A; a true R^F is shown scaled the same way "
+             "(R^F_true · R^A_drawing / R^A_true).", ""]
+    head = "| parameter | drawing | identified | ± Jacobian | ± bootstrap |"
+    sep = "|---|---:|---:|---:|---:|"
+    if truth is not None:
+        head += " true | identified − true |"
+        sep += "---:|---:|"
+        tv = values_of(truth, np.zeros(design.num_joints))
+        tv["flexion_radii"] = truth.flexion_radii * (design.winch_radii / truth.winch_radii)[:, None]
+    lines += [head, sep]
+    drawing = values_of(design, np.zeros(design.num_joints))
+    for k, (g, idx) in enumerate(fit_.layout.entries()):
+        row = (f"| {fit_.layout.label(g, idx)} | {_fmt(drawing[g][idx], g)} | {_fmt(fit_.x[k], g)} | "
+               f"{_fmt(fit_.stderr[k], g)} | {_fmt(boot[k], g)} |")
+        if truth is not None:
+            row += (f" {_fmt(tv[g][idx], g)} | {_fmt(fit_.x[k] - tv[g][idx], g)} |" if g != "joint_offsets"
+                    else " – | – |")
+        lines.append(row)
+    lines += ["", "## What the data constrain", "",
+              f"Rank {ident.rank} of {len(ident.labels)} (every group free, R^A included; singular values of the "
+              f"Jacobian with each column scaled by a tolerance-sized step, in units of σ): "
+              + ", ".join(f"{v:.3g}" for v in ident.singular_values) + ".", ""]
+    for k, d in enumerate(ident.null_directions):
+        lines.append(f"- null direction {k + 1} (not identifiable): " + ", ".join(f"{lab} {w:+.2f}" for lab, w in d))
+    weak = [fit_.layout.label(g, idx) for k, (g, idx) in enumerate(fit_.layout.entries())
+            if max(fit_.stderr[k], boot[k]) > {"joint_offsets": 1e-2}.get(g, 1e-4)]
+    lines.append(f"- weakly constrained (uncertainty above the fabrication tolerance, 0.1 mm, or 0.01 rad): "
+                 f"{', '.join(weak) if weak else 'none'}")
+    labels = [fit_.layout.label(g, idx) for g, idx in fit_.layout.entries()]
+    strong = [(labels[a], labels[b], fit_.correlation[a, b]) for a in range(len(labels)) for b in range(a + 1, len(labels))
+              if abs(fit_.correlation[a, b]) >= CORRELATION_REPORTED]
+    lines.append(f"- correlations |ρ| ≥ {CORRELATION_REPORTED}: "
+                 + (", ".join(f"{a}/{b} {c:+.2f}" for a, b, c in strong) if strong else "none"))
+    b, a = fit_.before, fit_.after
+    lines += ["", "## Residuals", "", "| | drawing | identified |", "|---|---:|---:|"]
+    for j in range(design.num_joints):
+        lines.append(f"| joint {j + 1} RMS (rad) | {b.joint_rms_rad[j]:.4f} | {a.joint_rms_rad[j]:.4f} |")
+    lines += [f"| tip RMS (mm) | {1e3 * b.tip_rms_m:.3f} | {1e3 * a.tip_rms_m:.3f} |",
+              f"| tip median (mm) | {1e3 * b.tip_median_m:.3f} | {1e3 * a.tip_median_m:.3f} |",
+              f"| joints RMS, winding steps (rad) | {b.joint_rms_winding_rad:.4f} | {a.joint_rms_winding_rad:.4f} |",
+              f"| joints RMS, unwinding steps (rad) | {b.joint_rms_unwinding_rad:.4f} | {a.joint_rms_unwinding_rad:.4f} |"]
+    if truth is not None:
+        tr = residuals(design, tv, samples)
+        lines.append(f"| the true build in the exact model: joints RMS (rad) / tip RMS (mm) | "
+                     f"{float(np.sqrt(np.mean(tr.joint_rms_rad ** 2))):.4f} / {1e3 * tr.tip_rms_m:.3f} | |")
+    rms_after = float(np.sqrt(np.mean(a.joint_rms_rad ** 2)))
+    lines += ["", f"Hysteresis floor: {floor[0]:.4f} rad RMS over {floor[1]} commands visited winding and "
+              "unwinding (half the difference of the two branches, camera noise included). No single-valued "
+              "model, the exact model of any design included, can fit below it."]
+    if math.isfinite(floor[0]) and floor[0] > 0.5 * rms_after:
+        lines.append(f"The fit's joint RMS ({rms_after:.4f} rad) is within 2× of that floor: the remaining gap is "
+                     "path dependence (capstan and joint friction, backlash) and the nonlinear band, which no "
+                     "parameter of the exact model represents; the identified values are the best single-valued "
+                     "model of this robot, not its true dimensions.")
+    lines += ["", "Wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in wall.items()) + ".", "",
+              "![residuals](residuals.png) ![singular values](singular_values.png)", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="identify", description=__doc__.split("\n\n")[0])
+    ap.add_argument("bags", nargs="+", metavar="BAG", help="recorded bags (directories or .mcap files)")
+    ap.add_argument("--design", required=True, metavar="DESIGN.yaml", help="the drawing: start point of the fit")
+    ap.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
+    ap.add_argument("--free", default=",".join(DEFAULT_FREE),
+                    help=f"comma-separated parameter groups to fit, of {','.join(GROUPS)} (default: all but the "
+                         "gauge winch_radii)")
+    ap.add_argument("--excitation-only", action="store_true", help="use only excitation episodes")
+    ap.add_argument("--bootstrap", type=int, default=20, help="bootstrap refits over episodes (default 20)")
+    ap.add_argument("--truth", metavar="BUILD.yaml", help="the true build, when known (emulated rig): compared")
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    if args.bootstrap < 2:
+        print(f"identify: --bootstrap: must be >= 2, got {args.bootstrap}", file=sys.stderr)
+        return 2
+    try:
+        design = TendonDesign.from_yaml(args.design)
+        truth = TendonDesign.from_yaml(args.truth) if args.truth else None
+    except (OSError, DesignError, yaml.YAMLError) as exc:
+        print(f"identify: {exc}", file=sys.stderr)
+        return 2
+    free = tuple(g.strip() for g in args.free.split(",") if g.strip())
+    out = Path(args.out)
+    wall, t0 = {}, time.perf_counter()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        parts = []
+        for n, path in enumerate(args.bags):
+            bag = read_bag(path, out, design)
+            parts.append(samples_from_bag(bag, episode_offset=1000 * n, only_excitation=args.excitation_only))
+        samples = Samples.concatenate(parts)
+        wall["reading"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        result = fit(samples, design, free=free)
+        wall["fit"] = time.perf_counter() - t1
+        t1 = time.perf_counter()
+        boot = bootstrap(samples, design, result, n=args.bootstrap)
+        wall["bootstrap"] = time.perf_counter() - t1
+        ident = identifiability(result, samples)
+        floor = hysteresis_floor(samples)
+        identified = result.design()
+    except (AnalysisError, IdentifyError, DesignError) as exc:
+        print(f"identify: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"identify: {exc}", file=sys.stderr)
+        return 2
+    meta = {"name": f"{Path(args.design).stem}_identified", "source_bags": [str(p) for p in args.bags],
+            "drawing": str(args.design), "method": "Levenberg-Marquardt, exact model (tentacle_policy.identify)",
+            "free": list(free), "samples": int(len(samples.winch_angles)),
+            "camera_joint_offsets_rad": [float(v) for v in result.values["joint_offsets"]],
+            "residuals_before": result.before.as_dict(), "residuals_after": result.after.as_dict(),
+            "hysteresis_floor_rad": floor[0],
+            "uncertainty_si": {fit_label: float(max(se, bs)) for fit_label, se, bs in
+                              zip([result.layout.label(g, i) for g, i in result.layout.entries()],
+                                  result.stderr, boot)}}
+    identified.to_yaml(out / "identified.yaml", meta=meta)
+    _plot_residuals(design, result, samples, out / "residuals.png")
+    _plot_singular_values(ident.singular_values, out / "singular_values.png")
+    wall["total"] = time.perf_counter() - t0
+    report = write_report(out, design, result, samples, [str(p) for p in args.bags], boot, ident, floor, truth, wall)
+    b, a = result.before, result.after
+    print(f"identify: {len(samples.winch_angles)} samples; joint RMS {np.sqrt(np.mean(b.joint_rms_rad ** 2)):.4f} -> "
+          f"{np.sqrt(np.mean(a.joint_rms_rad ** 2)):.4f} rad, tip RMS {1e3 * b.tip_rms_m:.2f} -> "
+          f"{1e3 * a.tip_rms_m:.2f} mm; rank {ident.rank}/{len(ident.labels)}; hysteresis floor {floor[0]:.4f} rad")
+    print(f"identify: {out / 'identified.yaml'}, report {report} ({wall['total']:.1f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
