@@ -19,6 +19,7 @@
   <!-- pip: cma (CMA-ES, the black-box co-design baseline) -->
   <!-- pip: ray (co-design sweeps on a Ray cluster) -->
 
+  <test_depend>tentacle_policy</test_depend>  <!-- test_finetune loads the export with the policy node's loader -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -48,4 +48,4 @@ def test_emulated_rig_two_plus_two_episodes_closed_loop_no_worse(tmp_path):
     assert "Table I" in report and "Table II" in report and "truth" in report
     assert (out / "build.yaml").is_file() and (out / "calibration" / "tag_calibration.yaml").is_file()
     (bag,) = bags.iterdir()  # one bag directory, finished: metadata.yaml beside its MCAP file
-    assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml", f"{bag.name}_0.mcap"]
+    assert sorted(p.name for p in bag.iterdir()) == sorted(["metadata.yaml", f"{bag.name}_0.mcap"])

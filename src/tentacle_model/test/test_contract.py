@@ -1,4 +1,4 @@
-"""The topic contract: one definition, mapped to rclpy QoS, documented in the README."""
+"""The topic contract: one definition, mapped to rclpy QoS, documented in tentacle_interfaces/README.md."""
 import os
 import subprocess
 import sys
@@ -32,7 +32,7 @@ def test_names_are_relative_and_typed():
 
 
 def test_readme_shows_the_contract():
-    assert contract.markdown_table() in (REPO / "README.md").read_text()
+    assert contract.markdown_table() in (REPO / "src" / "tentacle_interfaces" / "README.md").read_text()
 
 
 def test_ros2_run_finds_executables_and_explains_errors():
