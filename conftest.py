@@ -25,6 +25,11 @@ import pytest
 REPO = Path(__file__).resolve().parent
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+# outputs (homing offsets, calibrations) of every node a test starts go to a scratch folder,
+# never into the user's ~/.ros/tentamorph (tentacle_model.paths.user_output_dir)
+if "TENTAMORPH_HOME" not in os.environ:
+    import tempfile
+    os.environ["TENTAMORPH_HOME"] = tempfile.mkdtemp(prefix="tentamorph_home_")
 
 
 def ros2_executable() -> str:

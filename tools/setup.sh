@@ -107,11 +107,16 @@ if [ "$(cat "$VENV/.build.sha256" 2>/dev/null || true)" != "$build_hash" ]; then
   # Activate by hand: cmake's FindPython3 and find_package must see the venv first, and
   # without AMENT_PREFIX_PATH the wheel packages drop out of ament index look-ups.
   export VIRTUAL_ENV="$VENV" PATH="$VENV/bin:$PATH"
-  export AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV"
+  # (an apt Jazzy, when sourced, stays on both paths after the venv)
+  export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
+  export CMAKE_PREFIX_PATH="$VENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"
   # colcon reinstalls over the old copy, so a deleted or renamed module would linger in
   # site-packages and still import: after the build, remove what the last build installed
   # and this one did not. (Deleting everything first would leave a window in which the
   # packages are missing for any process running meanwhile.)
+  # setuptools' build/lib copies of an ament_python package keep modules deleted from src/,
+  # and colcon would install them again: start each package's copy afresh (cheap).
+  rm -rf build/*/build/lib
   old_files="$(mktemp)"
   cat build/*/install.log 2>/dev/null | sort -u > "$old_files" || true
   # src/tf2_msgs stands in for upstream tf2_msgs (no wheel): skip it when a real one is

@@ -25,6 +25,8 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 
+  <test_depend>rcl_interfaces</test_depend>  <!-- test_param_descriptors reads the descriptors -->
+  <test_depend>python3-opencv</test_depend>  <!-- test_docs renders a board through tentacle_vision -->
   <test_depend>python3-pytest</test_depend>
   <!-- the tests talk to the graphs they start -->
   <test_depend>sensor_msgs</test_depend>

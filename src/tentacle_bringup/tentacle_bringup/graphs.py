@@ -157,8 +157,8 @@ GRAPHS: dict[str, GraphSpec] = {g.name: g for g in (
 # --- parameter files -----------------------------------------------------------------
 def share_dir() -> Path:
     """The installed share directory of this package (config/, launch/)."""
-    from ament_index_python.packages import get_package_share_directory
-    return Path(get_package_share_directory("tentacle_bringup"))
+    from tentacle_model.paths import share_dir as package_share_dir
+    return package_share_dir("tentacle_bringup")
 
 
 def params_file(graph: str) -> Path:

@@ -4,7 +4,7 @@ Every node (sim, driver, vision, policy, recorder) takes its topic names, messag
 types and QoS from here, and the tests check the running graph against it. Names are
 relative, so the namespace is applied the standard way (``--ros-args -r
 __ns:=/tentacle``, the default used throughout the docs), except the conventional
-global ``/diagnostics``.
+globals ``/diagnostics``, ``/tf`` and ``/tf_static``.
 
 Frames and units: SI, angles in rad. The ``base`` frame sits at joint 1; the chain
 moves in its z = 0 plane with x along the straight chain, y to its left and z up
@@ -86,6 +86,13 @@ TOPICS = {t.name: t for t in (
     Topic("true_joint_states", "sensor_msgs/msg/JointState", RELIABLE, "bus_emulator (emulated rig only)",
           "render_publisher, recorder, analysis",
           "the emulated chain's true joint angles θ_J, rad (never used by a product node)"),
+    # TF as tf2_ros broadcasts it: global names, /tf depth 100, /tf_static latched
+    Topic("/tf", "tf2_msgs/msg/TFMessage", QoS(depth=100), "sim, vision", "RViz, Foxglove",
+          "base -> link_1 .. link_N -> tip, from the joint angles (tentacle_model.frames)"),
+    Topic("/tf_static", "tf2_msgs/msg/TFMessage", LATCHED, "vision", "RViz, Foxglove",
+          "base -> camera_optical_frame from the camera calibration"),
+    Topic("robot_description", "std_msgs/msg/String", LATCHED, "sim, vision", "RViz RobotModel, Foxglove",
+          "URDF of the design in use (tentacle-model urdf)"),
 )}
 
 SERVICES = {
@@ -98,8 +105,10 @@ SERVICES = {
 }
 
 # What the recorder takes by default: the contract's topics but the camera streams.
+# TF is left out too: every state it shows is in joint_states and the design (replay recomputes it).
 RECORDED_BY_DEFAULT = tuple(n for n in TOPICS
-                            if n not in ("image_raw", "camera_info", "image_annotated", "/diagnostics"))
+                            if n not in ("image_raw", "camera_info", "image_annotated", "/diagnostics", "/tf",
+                                         "/tf_static", "robot_description"))
 
 
 def qos_profile(topic: str):

@@ -24,7 +24,8 @@ def test_qos_profiles_follow_the_contract():
 
 def test_names_are_relative_and_typed():
     for name, topic in contract.TOPICS.items():
-        assert name == "/diagnostics" or not name.startswith("/"), name
+        # global by convention: /diagnostics and tf2's /tf, /tf_static; everything else relative
+        assert name in ("/diagnostics", "/tf", "/tf_static") or not name.startswith("/"), name
         pkg, kind, typ = topic.type.split("/")
         assert kind == "msg" and typ[0].isupper(), topic.type
     assert joint_names(3) == ["joint_1", "joint_2", "joint_3"]

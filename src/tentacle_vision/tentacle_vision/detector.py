@@ -15,6 +15,10 @@ import cv2
 import numpy as np
 
 
+# numpy >= 2 renamed trapz; Ubuntu 24.04's apt numpy (1.26, which an apt Jazzy's messages are
+# built against) has only the old name
+_trapezoid = getattr(np, "trapezoid", None) or np.trapz
+
 def detector_parameters(corner_refinement: str = "subpix") -> "cv2.aruco.DetectorParameters":
     """Detector parameters: sub-pixel corner refinement on a small window (the tags are
     only some 30 px wide at the rig's distance, so the default 5 px window would reach
@@ -174,7 +178,7 @@ def refine_by_edges(gray: np.ndarray, corners: np.ndarray, search_px: float = 2.
     rise = light - dark
     with np.errstate(divide="ignore", invalid="ignore"):
         norm_prof = (prof - dark[..., None]) / rise[..., None]
-    area = np.trapezoid(norm_prof, fine, axis=-1)
+    area = _trapezoid(norm_prof, fine, axis=-1)
     s2 = half - area
     valid &= (rise > 8.0) & (np.abs(s2) < 1.0)
     edge_pts = centres + np.where(valid, s2, 0.0)[..., None] * normal[:, :, None, :]

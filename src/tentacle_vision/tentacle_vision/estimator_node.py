@@ -114,7 +114,7 @@ class JointEstimatorNode(Node):
             ("tags_file", "config/vision/tags.yaml", "tag map YAML", {}),
             ("calibration_file", "config/vision/tag_calibration.yaml", "tag calibration YAML", {}),
             ("design_file", "config/designs/paper_initial.yaml", "design YAML of the observed chain", {}),
-            ("frame_id", "camera", "frame_id of the images it publishes", {}),
+            ("frame_id", CAMERA_OPTICAL_FRAME, "frame_id of the images it publishes (the TF frame of /tf_static)", {}),
             ("debug_image", False, "also publish image_annotated", {}))}
         if p["source"] not in ("topic", "device", "video", "images"):
             raise ValueError(f"parameter source: must be topic, device, video or images, got {p['source']!r}")

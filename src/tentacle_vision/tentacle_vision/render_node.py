@@ -27,6 +27,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from tentacle_interfaces import contract
+from tentacle_model.frames import CAMERA_OPTICAL_FRAME
 from tentacle_model.names import joint_names
 from tentacle_model.paths import DESIGNS, VISION, resolve_inputs
 from tentacle_model.ros.node_main import spin_node
@@ -55,7 +56,7 @@ class RenderPublisher(Node):
             ("trajectory_file", "", "CSV t,joint_1,... played at its own times ('' = render joint_states)", {}),
             ("loop", False, "repeat trajectory_file", {}),
             ("max_rate", 30.0, "joint_states mode renders at most this often", {"unit": "Hz", "minimum": 0.0}),
-            ("frame_id", "camera", "frame_id of image_raw and camera_info", {}))}
+            ("frame_id", CAMERA_OPTICAL_FRAME, "frame_id of image_raw and camera_info (REP 103 optical frame)", {}))}
         resolve_inputs(p, {"camera_info_file": VISION, "tags_file": VISION, "design_file": DESIGNS},
                        "parameter {}")  # shipped defaults found from any directory
         self.p = p

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TransformStamped
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from tentacle_interfaces import contract
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 
@@ -32,14 +32,9 @@ TF_STATIC_TOPIC = "/tf_static"
 DESCRIPTION_TOPIC = "robot_description"
 
 
-def _qos(latched: bool, depth: int) -> QoSProfile:
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-
-
-TF_QOS = _qos(latched=False, depth=100)
-TF_STATIC_QOS = _qos(latched=True, depth=1)
-DESCRIPTION_QOS = _qos(latched=True, depth=1)
+TF_QOS = contract.qos_profile(TF_TOPIC)  # the contract's, as tf2_ros's broadcasters use
+TF_STATIC_QOS = contract.qos_profile(TF_STATIC_TOPIC)
+DESCRIPTION_QOS = contract.qos_profile(DESCRIPTION_TOPIC)
 
 
 def transform(parent: str, child: str, translation, quaternion, stamp: Time) -> TransformStamped:
