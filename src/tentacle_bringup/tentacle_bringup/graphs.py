@@ -14,7 +14,7 @@ The parameter files are ROS ``--params-file`` YAML: ``/**`` holds the graph-wide
 parameter ignores it) and ``/tentacle/<node>`` each node's own. ``load_graph`` merges them
 with the caller's parameter files and overrides into one resolved parameter set per node.
 
-Robot model and frames (for RViz, ``config/rviz/tentacle.rviz``, and Foxglove): the node
+Robot model and frames (for RViz, ``config/viewers/tentacle.rviz``, and Foxglove): the node
 that publishes ``joint_states`` also publishes the chain on ``/tf`` and the URDF of the
 graph's ``design_file`` on the latched ``robot_description``: ``sim_node`` in the sim
 graph, ``joint_estimator`` in the rig and emulated graphs (which also latches the

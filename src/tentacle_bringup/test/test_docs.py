@@ -1,7 +1,7 @@
 """The docs stay honest: a short README, links that resolve, every command shown is run somewhere.
 
 Every command line in a ```bash / ```sh / ```console block of the docs (README.md, docs/*.md,
-src/*/README.md, bench/README.md, config/reports/*.md) must name a program that exists here and
+src/*/README.md, bench/README.md, config/reports/*.md and */README.md) must name a program that exists here and
 be listed in COMMANDS, which says where it is run. Commands are matched by their program and
 subcommand words (``tentacle-codesign experiment e1``, ``ros2 run tentacle_bringup bringup sim``):
 the first argument that is not a lower-case word (an option, a path, a placeholder such as
@@ -108,7 +108,7 @@ WORD = re.compile(r"[a-z][a-z0-9_-]*\Z")
 def doc_files() -> list[Path]:
     files = [REPO / "README.md", REPO / "bench" / "README.md"]
     files += sorted((REPO / "docs").glob("*.md")) + sorted(REPO.glob("src/*/README.md"))
-    files += sorted((REPO / "config" / "reports").glob("*.md"))
+    files += sorted((REPO / "config" / "reports").glob("*.md")) + sorted((REPO / "config" / "reports").glob("*/README.md"))
     return files
 
 

@@ -184,9 +184,9 @@ def _evaluate(args) -> int:
 def _finetune(args) -> int:
     from .finetune import finetune
     torch.set_num_threads(args.threads)
-    policy = args.policy
-    if not policy.exists() and (Path("config") / "policies" / str(policy)).exists():
-        policy = Path("config") / "policies" / str(policy)  # a shipped policy by name
+    from tentacle_model.paths import POLICIES, resolve_input
+    # a directory (working directory first) or a shipped policy's name
+    policy = resolve_input(args.policy, *POLICIES, field="--policy", accept=lambda p: (p / "policy.json").is_file())
     paths = finetune(policy, args.design, args.run_dir, args.name, args.root or args.run_dir, args.budget,
                      args.uncertainty_scale, args.seed, args.init_winch_noise,
                      args.refine_steps, log=lambda s: print(s, flush=True))

@@ -329,7 +329,7 @@ def test_rviz_config_subscribes_as_the_nodes_publish():
 
     from tentacle_model.ros.chain_tf import DESCRIPTION_QOS, DESCRIPTION_TOPIC
 
-    rviz = yaml.safe_load((REPO / "config" / "rviz" / "tentacle.rviz").read_text())
+    rviz = yaml.safe_load((REPO / "config" / "viewers" / "tentacle.rviz").read_text())
     assert rviz["Visualization Manager"]["Global Options"]["Fixed Frame"] == BASE_FRAME
     classes = {d["Class"] for d in rviz["Visualization Manager"]["Displays"]}
     assert {"rviz_default_plugins/RobotModel", "rviz_default_plugins/TF"} <= classes
@@ -349,7 +349,7 @@ def test_rviz_config_subscribes_as_the_nodes_publish():
 def test_foxglove_layout_shows_tf_markers_image_and_joint_angles(paper_design):
     import json
 
-    layout = json.loads((REPO / "config" / "foxglove" / "tentacle_layout.json").read_text())
+    layout = json.loads((REPO / "config" / "viewers" / "tentacle_layout.json").read_text())
     panels = layout["configById"]
     three_d, image, plot = panels["3D!tentacle"], panels["Image!camera"], panels["Plot!joints"]
     assert three_d["followTf"] == BASE_FRAME and f"{NS}/markers" in three_d["topics"]

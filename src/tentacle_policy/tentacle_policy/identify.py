@@ -368,9 +368,15 @@ def bootstrap(samples: Samples, design: TendonDesign, fit_: Fit, n: int = 20, se
     return np.std(np.array(estimates), axis=0, ddof=1)
 
 
+#: two visits of a command are compared only where the measured winch angles agree this well
+#: (rad; the XM430's resolution is 0.0015 rad): a winch that stalled short of the command, or a
+#: servo tracking error, is a different input, not hysteresis
+SAME_WINCH_RAD = 0.003
+
+
 def hysteresis_floor(samples: Samples) -> tuple[float, int]:
     """(RMS over revisited commands of half the joint-angle difference between a winding and
-    an unwinding visit, rad; number of such commands). Any single-valued model's joint RMS on
+    an unwinding visit at the same measured winch angles, rad; number of such commands). Any single-valued model's joint RMS on
     those samples is at least this: for measurements a, b and one model value m,
     (m − a)² + (m − b)² ≥ (a − b)² / 2, with equality at the midpoint)."""
     halves = []
@@ -380,8 +386,11 @@ def hysteresis_floor(samples: Samples) -> tuple[float, int]:
     for idx in keys.values():
         up = [k for k in idx if samples.winding[k]]
         down = [k for k in idx if not samples.winding[k]]
-        if up and down:
-            halves.append(0.5 * (samples.joint_angles[up].mean(0) - samples.joint_angles[down].mean(0)))
+        for u in up:
+            same = [k for k in down if np.abs(samples.winch_angles[k] - samples.winch_angles[u]).max() <= SAME_WINCH_RAD]
+            if same:
+                halves.append(0.5 * (samples.joint_angles[u] - samples.joint_angles[same].mean(0)))
+                break
     if not halves:
         return math.nan, 0
     return float(np.sqrt(np.mean(np.array(halves) ** 2))), len(halves)

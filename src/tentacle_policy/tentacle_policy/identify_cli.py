@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from tentacle_model import DesignError, TendonDesign
+from tentacle_model.paths import DESIGNS, InputNotFoundError, resolve_input
 from tentacle_policy.analysis import pair_episodes
 from tentacle_policy.analysis_report import _figure, _save
 from tentacle_policy.bag_reader import AnalysisError, BagData, read_bag
@@ -35,11 +36,18 @@ from tentacle_policy.identify import (DEFAULT_FREE, GROUPS, Fit, IdentifyError, 
                                       hysteresis_floor, identifiability, residuals, values_of)
 
 CORRELATION_REPORTED = 0.9
+#: a sample counts as settled when, over the SETTLED_WINDOW_S before it, no joint moved by more
+#: than SETTLED_MOTION_RAD (the policy node's settle rule for the joints: 0.15 s, 0.004 rad); a
+#: step that ended by the settle timeout, or a camera frame from mid-motion, is left out. The
+#: winches are not required to be still: the model takes the measured winch angles as they are
+SETTLED_WINDOW_S = 0.15
+SETTLED_MOTION_RAD = 0.004
 
 
 def samples_from_bag(bag: BagData, episode_offset: int = 0, only_excitation: bool = False) -> Samples:
-    """One settled sample per command step of every complete episode of ``bag``."""
-    rows = []
+    """One settled sample per command step of every complete episode of ``bag`` (unsettled
+    steps are left out, with a note in ``bag.notes``)."""
+    rows, unsettled = [], 0
     for n, ep in enumerate(pair_episodes(bag)):
         if not ep.complete or (only_excitation and ep.mode != "excitation"):
             continue
@@ -56,10 +64,18 @@ def samples_from_bag(bag: BagData, episode_offset: int = 0, only_excitation: boo
                 continue
             t = bag.joints.t[j:j + 1]
             winch = bag.winches.interpolate(t)[0]
+            before = t - SETTLED_WINDOW_S
+            moved = np.max(np.abs(bag.joints.values[j] - bag.joints.interpolate(before)[0]))
+            if not moved <= SETTLED_MOTION_RAD:  # NaN (no sample that early) counts as unsettled too
+                unsettled += 1
+                continue
             p = bag.tip.last_in(t_c[k], stop, include_stop=last)
             tip = bag.tip.values[p] if p >= 0 else np.full(2, np.nan)
             if np.all(np.isfinite(winch)) and np.all(np.isfinite(bag.joints.values[j])):
                 rows.append((winch, bag.joints.values[j], tip, episode_offset + n, winding, cmds[k]))
+    if unsettled:
+        bag.notes.append(f"{bag.path}: {unsettled} step(s) not settled at their last camera sample (a joint "
+                         f"moved > {SETTLED_MOTION_RAD} rad in the {SETTLED_WINDOW_S} s before it): left out")
     if not rows:
         raise AnalysisError(f"{bag.path}: no settled samples (no complete episode with commands and joint_states"
                             f"{' of an excitation run' if only_excitation else ''})")
@@ -105,7 +121,7 @@ def _fmt(v: float, group: str) -> str:
 
 
 def write_report(out: Path, design: TendonDesign, fit_: Fit, samples: Samples, bags: list[str], boot: np.ndarray,
-                 ident, floor: tuple, truth: TendonDesign | None, wall: dict) -> Path:
+                 ident, floor: tuple, truth: TendonDesign | None, wall: dict, notes: list[str] = ()) -> Path:
     lines = ["# Identification of the built robot", "",
              f"Bags: {', '.join(bags)}. {len(samples.winch_angles)} settled samples from "
              f"{len(np.unique(samples.episode))} episode(s). Method: Levenberg-Marquardt on the exact model's "
@@ -168,6 +184,8 @@ def write_report(out: Path, design: TendonDesign, fit_: Fit, samples: Samples, b
                      "path dependence (capstan and joint friction, backlash) and the nonlinear band, which no "
                      "parameter of the exact model represents; the identified values are the best single-valued "
                      "model of this robot, not its true dimensions.")
+    if notes:
+        lines += ["", "Notes on the data:", ""] + [f"- {n}" for n in notes]
     lines += ["", "Wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in wall.items()) + ".", "",
               "![residuals](residuals.png) ![singular values](singular_values.png)", ""]
     path = out / "report.md"
@@ -194,9 +212,10 @@ def main(argv=None) -> int:
         print(f"identify: --bootstrap: must be >= 2, got {args.bootstrap}", file=sys.stderr)
         return 2
     try:
-        design = TendonDesign.from_yaml(args.design)
+        # a path (working directory first) or a shipped design's name (tentacle_model.paths)
+        design = TendonDesign.from_yaml(resolve_input(args.design, *DESIGNS, field="--design"))
         truth = TendonDesign.from_yaml(args.truth) if args.truth else None
-    except (OSError, DesignError, yaml.YAMLError) as exc:
+    except (OSError, DesignError, yaml.YAMLError, InputNotFoundError) as exc:
         print(f"identify: {exc}", file=sys.stderr)
         return 2
     free = tuple(g.strip() for g in args.free.split(",") if g.strip())
@@ -204,10 +223,11 @@ def main(argv=None) -> int:
     wall, t0 = {}, time.perf_counter()
     try:
         out.mkdir(parents=True, exist_ok=True)
-        parts = []
+        parts, notes = [], []
         for n, path in enumerate(args.bags):
             bag = read_bag(path, out, design)
             parts.append(samples_from_bag(bag, episode_offset=1000 * n, only_excitation=args.excitation_only))
+            notes += bag.notes
         samples = Samples.concatenate(parts)
         wall["reading"] = time.perf_counter() - t0
         t1 = time.perf_counter()
@@ -238,7 +258,10 @@ def main(argv=None) -> int:
     _plot_residuals(design, result, samples, out / "residuals.png")
     _plot_singular_values(ident.singular_values, out / "singular_values.png")
     wall["total"] = time.perf_counter() - t0
-    report = write_report(out, design, result, samples, [str(p) for p in args.bags], boot, ident, floor, truth, wall)
+    report = write_report(out, design, result, samples, [str(p) for p in args.bags], boot, ident, floor, truth, wall,
+                          notes)
+    for note in notes:
+        print(f"note: {note}")
     b, a = result.before, result.after
     print(f"identify: {len(samples.winch_angles)} samples; joint RMS {np.sqrt(np.mean(b.joint_rms_rad ** 2)):.4f} -> "
           f"{np.sqrt(np.mean(a.joint_rms_rad ** 2)):.4f} rad, tip RMS {1e3 * b.tip_rms_m:.2f} -> "
