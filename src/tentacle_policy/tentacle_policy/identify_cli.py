@@ -36,10 +36,10 @@ from tentacle_policy.identify import (DEFAULT_FREE, GROUPS, Fit, IdentifyError, 
                                       hysteresis_floor, identifiability, residuals, values_of)
 
 CORRELATION_REPORTED = 0.9
-#: a sample counts as settled when, over the SETTLED_WINDOW_S before it, no joint moved by more
-#: than SETTLED_MOTION_RAD (the policy node's settle rule for the joints: 0.15 s, 0.004 rad); a
-#: step that ended by the settle timeout, or a camera frame from mid-motion, is left out. The
-#: winches are not required to be still: the model takes the measured winch angles as they are
+#: a sample counts as settled when the step's joint samples over the SETTLED_WINDOW_S before it
+#: spread by no more than SETTLED_MOTION_RAD (the policy node's settle rule for the joints:
+#: 0.15 s, 0.004 rad); a step that ended by the settle timeout with the chain still moving is
+#: left out. The winches need not be still: the model takes the measured winch angles as they are
 SETTLED_WINDOW_S = 0.15
 SETTLED_MOTION_RAD = 0.004
 
@@ -64,9 +64,10 @@ def samples_from_bag(bag: BagData, episode_offset: int = 0, only_excitation: boo
                 continue
             t = bag.joints.t[j:j + 1]
             winch = bag.winches.interpolate(t)[0]
-            before = t - SETTLED_WINDOW_S
-            moved = np.max(np.abs(bag.joints.values[j] - bag.joints.interpolate(before)[0]))
-            if not moved <= SETTLED_MOTION_RAD:  # NaN (no sample that early) counts as unsettled too
+            # the step's own samples in the window (a fixed-period step on the sim graph may hold one)
+            window = (bag.joints.t >= max(t_c[k], t[0] - SETTLED_WINDOW_S)) & (bag.joints.t <= t[0])
+            moved = float(np.ptp(bag.joints.values[window], axis=0).max()) if window.sum() >= 2 else 0.0
+            if not moved <= SETTLED_MOTION_RAD:
                 unsettled += 1
                 continue
             p = bag.tip.last_in(t_c[k], stop, include_stop=last)
@@ -75,7 +76,7 @@ def samples_from_bag(bag: BagData, episode_offset: int = 0, only_excitation: boo
                 rows.append((winch, bag.joints.values[j], tip, episode_offset + n, winding, cmds[k]))
     if unsettled:
         bag.notes.append(f"{bag.path}: {unsettled} step(s) not settled at their last camera sample (a joint "
-                         f"moved > {SETTLED_MOTION_RAD} rad in the {SETTLED_WINDOW_S} s before it): left out")
+                         f"moved > {SETTLED_MOTION_RAD} rad within its last {SETTLED_WINDOW_S} s): left out")
     if not rows:
         raise AnalysisError(f"{bag.path}: no settled samples (no complete episode with commands and joint_states"
                             f"{' of an excitation run' if only_excitation else ''})")
