@@ -7,6 +7,7 @@
     tentacle-codesign evaluate --design YAML --policy POLICY.pt [--episodes N] [--seed S]
                                [--out DIR] [--json]
     tentacle-codesign export RUN_DIR --name NAME [--pitch MM_PER_TURN] [--root DIR] [--force]
+    tentacle-codesign reproduce DIR [--run NAME]
     tentacle-codesign finetune --policy DIR --design identified.yaml --run-dir DIR --name NAME
                                [--root DIR] [--budget STEPS] [--uncertainty-scale K] [--threads T]
     tentacle-codesign cmaes --config FILE --run-dir DIR [--threads T]
@@ -68,7 +69,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its checkpoint")
     p.add_argument("--stop-after", type=int, metavar="N",
                    help="stop after N updates of this invocation (checkpoint written; continue with --resume)")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads, overriding the config's (default: the config's, else 1)")
 
     p = sub.add_parser("evaluate", help="deterministic rollouts of a policy on the exact model of a design")
     p.add_argument("--design", required=True, help="design YAML")
@@ -89,7 +90,7 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("cmaes", help="baseline (c): CMA-ES over the design, a policy per candidate")
     p.add_argument("--config", required=True, type=Path, help="run config YAML with a cmaes: section")
     p.add_argument("--run-dir", required=True, type=Path, help="output directory (repeating the command resumes)")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads, overriding the config's (default: the config's, else 1)")
 
     p = sub.add_parser("experiment", help="run a paper experiment (E2) into a run directory")
     p.add_argument("name", choices=("e1", "e2", "manifold"), help="which experiment")
@@ -99,7 +100,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1, help="e1: runs trained at once, one local process each")
     p.add_argument("--ray", metavar="ADDRESS", help="e1: run the sweep as tasks on the Ray cluster at ADDRESS "
                    "(e.g. 10.0.0.5:6379, or auto) instead of local processes; results land in --run-dir alike")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads, overriding the config's (default: the config's, else 1)")
+
+    p = sub.add_parser("reproduce", help="re-run one recorded training run and check it matches bit for bit")
+    p.add_argument("dir", type=Path, metavar="DIR", help="a run directory, or a report's run directory holding runs")
+    p.add_argument("--run", help="which sub-run of DIR (default: DIR itself, else its first)")
 
     p = sub.add_parser("finetune", help="continue an exported policy's training on an identified build")
     p.add_argument("--policy", required=True, type=Path, help="exported policy directory (config/policies/NAME)")
@@ -114,7 +119,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--init-winch-noise", type=float, help="start-state noise, rad (default: the policy's)")
     p.add_argument("--refine-steps", type=int, default=200,
                    help="exact-gradient refinement steps of the actor after PPO (default 200; 0: none)")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: reproducible)")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1; recorded in the run's config)")
     return parser
 
 
@@ -129,7 +134,7 @@ def _train_config(args) -> RunConfig:
     data["task"] = task
     for key, value in (("method", args.method), ("budget_steps", args.budget), ("seed", args.seed),
                        ("num_envs", args.num_envs), ("design", args.design),
-                       ("checkpoint_every", args.checkpoint_every)):
+                       ("checkpoint_every", args.checkpoint_every), ("threads", args.threads)):
         if value is not None:
             data[key] = value
     if "method" not in data:
@@ -138,8 +143,6 @@ def _train_config(args) -> RunConfig:
 
 
 def _train(args) -> int:
-    if args.threads is not None:
-        torch.set_num_threads(args.threads)
     if args.stop_after is not None and args.stop_after < 1:
         raise ValueError(f"--stop-after: must be >= 1, got {args.stop_after}")
     config = _train_config(args)
@@ -181,15 +184,26 @@ def _evaluate(args) -> int:
     return 0
 
 
+def _reproduce(args) -> int:
+    from .reproduce import reproduce
+    recorded, differences = reproduce(args.dir, args.run, log=lambda s: print(s, flush=True))
+    if not differences:
+        print(f"reproduce: {recorded}: match, bit for bit (every policy tensor, the evaluation, the step counts)")
+        return 0
+    print(f"reproduce: {recorded}: MISMATCH, {len(differences)} difference(s):")
+    for d in differences[:20]:
+        print(f"  {d}")
+    return 1
+
+
 def _finetune(args) -> int:
     from .finetune import finetune
-    torch.set_num_threads(args.threads)
     from tentacle_model.paths import POLICIES, resolve_input
     # a directory (working directory first) or a shipped policy's name
     policy = resolve_input(args.policy, *POLICIES, field="--policy", accept=lambda p: (p / "policy.json").is_file())
     paths = finetune(policy, args.design, args.run_dir, args.name, args.root or args.run_dir, args.budget,
                      args.uncertainty_scale, args.seed, args.init_winch_noise,
-                     args.refine_steps, log=lambda s: print(s, flush=True))
+                     args.refine_steps, args.threads, log=lambda s: print(s, flush=True))
     for kind in ("design", "policy", "metadata"):
         print(f"{kind}: {paths[kind]}")
     return 0
@@ -205,23 +219,22 @@ def _export(args) -> int:
 
 def _cmaes(args) -> int:
     from .cmaes import run_cmaes_file
-    if args.threads is not None:
-        torch.set_num_threads(args.threads)
-    run_cmaes_file(args.config, args.run_dir, log=lambda s: print(s, flush=True))
+    run_cmaes_file(args.config, args.run_dir, log=lambda s: print(s, flush=True), threads=args.threads)
     return 0
 
 
 def _experiment(args) -> int:
     from .experiments import run_e1, run_e2, run_manifold
-    if args.threads is not None:
-        torch.set_num_threads(args.threads)
     log = lambda s: print(s, flush=True)  # noqa: E731
+    # training runs take their thread count from the config (--threads overrides it there);
+    # the manifold analysis trains nothing and follows --threads directly
+    torch.set_num_threads(args.threads or 1)
     if args.name == "e1":
-        run_e1(args.config, args.run_dir, jobs=args.jobs, log=log, ray_address=args.ray)
+        run_e1(args.config, args.run_dir, jobs=args.jobs, log=log, ray_address=args.ray, threads=args.threads)
     elif args.name == "manifold":
         run_manifold(args.config, args.run_dir, log=log)
     else:
-        run_e2(args.config, args.run_dir, method=args.method, log=log)
+        run_e2(args.config, args.run_dir, method=args.method, log=log, threads=args.threads)
     return 0
 
 
@@ -229,7 +242,8 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
         return {"train": _train, "evaluate": _evaluate, "export": _export,
-                "experiment": _experiment, "cmaes": _cmaes, "finetune": _finetune}[args.command](args)
+                "experiment": _experiment, "cmaes": _cmaes, "finetune": _finetune,
+                "reproduce": _reproduce}[args.command](args)
     except (ValueError, DesignError, FileNotFoundError, IsADirectoryError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2

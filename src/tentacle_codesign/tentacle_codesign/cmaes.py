@@ -159,5 +159,9 @@ def _plot(generations: list, path: Path) -> None:
     plt.close(fig)
 
 
-def run_cmaes_file(config_path: str | Path, run_dir: str | Path, log=print) -> dict:
-    return run_cmaes(load_config(config_path), run_dir, log)
+def run_cmaes_file(config_path: str | Path, run_dir: str | Path, log=print, threads: int | None = None) -> dict:
+    """Baseline (c) from a config file; ``threads`` overrides its torch thread count."""
+    config = load_config(config_path)
+    if threads is not None:
+        config["threads"] = int(threads)
+    return run_cmaes(config, run_dir, log)

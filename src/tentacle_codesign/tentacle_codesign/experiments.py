@@ -61,7 +61,7 @@ def _check_e2(cfg: dict) -> dict:
 
 
 RUN_KEYS = ("design", "free", "seed", "num_envs", "budget_steps", "checkpoint_every", "task", "ppo", "direct",
-            "morph", "stages", "bounds")
+            "morph", "stages", "bounds", "threads")
 
 
 def _method_data(cfg: dict, method: str) -> dict:
@@ -153,9 +153,13 @@ def _plot_e2(states: dict, histories: dict, path: Path, method: str) -> None:
     plt.close(fig)
 
 
-def run_e2(config_path: str | Path, run_dir: str | Path, method: str | None = None, log=print) -> dict:
-    """Run E2 (see the module docstring); writes report.md, e2.png and results.json in run_dir."""
+def run_e2(config_path: str | Path, run_dir: str | Path, method: str | None = None, log=print,
+           threads: int | None = None) -> dict:
+    """Run E2 (see the module docstring); writes report.md, e2.png and results.json in run_dir.
+    ``threads`` overrides the config's torch thread count (default: the config's, else 1)."""
     cfg = _check_e2(load_config(config_path))
+    if threads is not None:
+        cfg["threads"] = int(threads)
     method = method or cfg.get("method")
     if method not in METHODS or method == "fixed":
         raise ValueError(f"method: E2 co-designs, so it must be 'direct' or 'morph', got {method!r}")
@@ -272,11 +276,14 @@ def e1_runs(cfg: dict) -> dict[str, Job]:
     return runs
 
 
-def run_e1(config_path: str | Path, run_dir: str | Path, jobs: int = 1, log=print, ray_address: str | None = None) -> dict:
+def run_e1(config_path: str | Path, run_dir: str | Path, jobs: int = 1, log=print, ray_address: str | None = None,
+           threads: int | None = None) -> dict:
     """Run E1 (all goals, the co-design method and the baselines) as a sweep (local processes, or
     Ray tasks at ``ray_address``; :mod:`tentacle_codesign.sweep`) and write report.md, e1.png,
     results.json."""
     cfg = load_config(config_path)
+    if threads is not None:
+        cfg["threads"] = int(threads)
     runs = e1_runs(cfg)
     run_dir = Path(run_dir)
     metrics = run_sweep(runs, run_dir, jobs, log, ray_address=ray_address)

@@ -117,7 +117,7 @@ def refine_policy(agent, design: TendonDesign, task, steps: int = 200, batch: in
 def finetune(policy_dir: str | Path, identified_yaml: str | Path, run_dir: str | Path, name: str,
              root: str | Path, budget_steps: int = 300_000, uncertainty_scale: float = 3.0,
              seed: int | None = None, init_winch_noise: float | None = None, refine_steps: int = 200,
-             log=print) -> dict:
+             threads: int = 1, log=print) -> dict:
     """Fine-tune the exported policy in ``policy_dir`` on ``identified_yaml`` (module docstring);
     returns export_run's paths plus ``metrics`` (the run's metrics.json as a dict)."""
     policy_dir = Path(policy_dir)
@@ -135,6 +135,7 @@ def finetune(policy_dir: str | Path, identified_yaml: str | Path, run_dir: str |
                    "stages": {}, "ppo": {**config["ppo"], **FINETUNE_PPO}})
     if seed is not None:
         config["seed"] = int(seed)
+    config["threads"] = int(threads)
     run = Run(RunConfig.from_dict(config), run_dir, log=log)
     _warm_start_actor(run.ppo.agent, policy_dir / "policy.pt")
     log(f"finetune: {meta['name']} on {identified_yaml}, build noise "

@@ -69,7 +69,7 @@ class Job:
     def argv(self, config_path: Path, out: Path) -> list[str]:
         resume = ["--resume"] if self.command == "train" and (out / "checkpoint.pt").exists() else []
         return [sys.executable, "-m", "tentacle_codesign.cli", self.command, "--config", str(config_path),
-                "--run-dir", str(out), "--threads", "1"] + resume
+                "--run-dir", str(out)] + resume  # the config carries its torch thread count
 
 
 def _tar(directory: Path) -> bytes:

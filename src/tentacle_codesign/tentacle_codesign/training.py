@@ -59,11 +59,14 @@ class RunConfig:
     num_envs: int = 512
     checkpoint_every: int = 10        # updates
     eval_episodes: int = 1            # >1 only matters with random goals or initial states
+    # torch CPU threads: part of the result (a float sum's order follows the thread split), so it
+    # is fixed by the config, whatever the machine's core count or OMP_NUM_THREADS
+    threads: int = 1
 
     def __post_init__(self):
         if self.method not in METHODS:
             raise ValueError(f"method: must be one of {METHODS}, got {self.method!r}")
-        for name in ("budget_steps", "num_envs", "checkpoint_every", "eval_episodes"):
+        for name in ("budget_steps", "num_envs", "checkpoint_every", "eval_episodes", "threads"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}: must be an integer >= 1, got {getattr(self, name)!r}")
             setattr(self, name, int(getattr(self, name)))
@@ -78,7 +81,8 @@ class RunConfig:
                 "stages": dataclasses.asdict(self.stages),
                 "free": list(self.free), "bounds": self.bounds.to_dict(), "seed": self.seed,
                 "budget_steps": self.budget_steps, "num_envs": self.num_envs,
-                "checkpoint_every": self.checkpoint_every, "eval_episodes": self.eval_episodes}
+                "checkpoint_every": self.checkpoint_every, "eval_episodes": self.eval_episodes,
+                "threads": self.threads}
 
     @classmethod
     def from_dict(cls, data: dict) -> "RunConfig":
@@ -216,6 +220,7 @@ class Run:
     def __init__(self, config: RunConfig, run_dir: str | Path, log=print):
         self.cfg, self.dir, self.log = config, Path(run_dir), log
         c = config
+        torch.set_num_threads(c.threads)  # before anything computes: the config's, not the machine's
         random.seed(c.seed)
         np.random.seed(c.seed)
         self.base = TendonDesign.from_yaml(c.design)
@@ -396,7 +401,8 @@ class Run:
                    "updates": self.ppo.iteration, "train_seconds": self.elapsed,
                    "steps_per_second": self.ppo.global_step / max(self.elapsed, 1e-9),
                    "design": design.to_dict(), "initial_design": self.base.to_dict(),
-                   "evaluation": result, "stages": self.stages, "history": self.history}
+                   "evaluation": result, "last_evaluations": last_evaluations(self.history),
+                   "stages": self.stages, "history": self.history}
         if self.morph is not None:
             metrics["extractions"] = self.morph.extractions
         (self.dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
@@ -428,6 +434,17 @@ class Run:
         plt.close(fig)
 
 
+def last_evaluations(history: list[dict], n: int = 10) -> dict | None:
+    """Spread of the true-model deterministic rollout (``design_final_distance``, logged by the
+    co-design methods every update) over the last ``n`` updates, mm; None when not logged."""
+    values = [h["design_final_distance"] for h in history if "design_final_distance" in h][-n:]
+    if not values:
+        return None
+    mm = 1e3 * np.asarray(values, dtype=np.float64)
+    return {"n": len(mm), "min_mm": float(mm.min()), "median_mm": float(np.median(mm)), "max_mm": float(mm.max()),
+            "last_mm": float(mm[-1])}
+
+
 def summary_markdown(metrics: dict) -> str:
     ev, cfg = metrics["evaluation"], metrics["config"]
     d0, d1 = metrics["initial_design"], metrics["design"]
@@ -440,6 +457,11 @@ def summary_markdown(metrics: dict) -> str:
                         f"tip within {ss['tolerance_m'] * 1e3:g} mm of the goal; started from one "
                         f"{ss['distance_m'] * 1e3:.4f} mm off "
                         f"({ss['seconds']:.1f} s)\n")
+    spread = last_evaluations(metrics.get("history") or [])
+    if spread:
+        stage_lines += (f"- the deterministic true-model rollout over the last {spread['n']} updates (the reported "
+                        f"policy is the last one, not a selected one): min {spread['min_mm']:.2f}, median "
+                        f"{spread['median_mm']:.2f}, max {spread['max_mm']:.2f} mm\n")
     if "refine" in st:
         rf = st["refine"]
         stage_lines += (f"- design refinement after training ({rf['steps']} steps, policy frozen): final distance "
@@ -448,7 +470,8 @@ def summary_markdown(metrics: dict) -> str:
 
 - goal (base frame, m): {cfg['task']['goal'] or ('disk ' + str(cfg['task']['goal_center']) + ' r ' + str(cfg['task']['goal_radius']))}
 - budget: {metrics['env_steps']:,} environment steps, {metrics['updates']} PPO updates, {metrics['train_seconds']:.0f} s
-  ({metrics['steps_per_second']:,.0f} steps/s incl. learning), seed {cfg['seed']}, {cfg['num_envs']} environments
+  ({metrics['steps_per_second']:,.0f} steps/s incl. learning), seed {cfg['seed']}, {cfg.get('threads', 1)} torch
+  thread(s), {cfg['num_envs']} environments
 - task: horizon {cfg['task']['horizon']}, actions {cfg['task']['action_mode']}
   (max step {cfg['task']['max_step']} rad), bonus {cfg['task']['bonus']} within {cfg['task']['bonus_radius'] * 1e3:g} mm
 {stage_lines}
