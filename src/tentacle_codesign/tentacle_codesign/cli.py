@@ -13,6 +13,7 @@
     tentacle-codesign cmaes --config FILE --run-dir DIR [--threads T]
     tentacle-codesign experiment e2 --config FILE --run-dir DIR [--method direct|morph] [--threads T]
     tentacle-codesign experiment e1 --config FILE --run-dir DIR [--jobs J]
+    tentacle-codesign experiment e1|e2|e3 --config FILE --run-dir DIR --seeds 0-4 [--jobs J]
     tentacle-codesign experiment manifold --config FILE --run-dir DIR
 
 ``train`` methods: ``fixed`` trains the policy on the base design (the paper's baseline);
@@ -93,11 +94,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads, overriding the config's (default: the config's, else 1)")
 
     p = sub.add_parser("experiment", help="run a paper experiment (E2) into a run directory")
-    p.add_argument("name", choices=("e1", "e2", "manifold"), help="which experiment")
+    p.add_argument("name", choices=("e1", "e2", "e3", "manifold"), help="which experiment (e3: with --seeds)")
     p.add_argument("--config", required=True, type=Path, help="experiment config YAML (config/codesign/e2.yaml)")
     p.add_argument("--run-dir", required=True, type=Path, help="output directory (repeating the command resumes)")
     p.add_argument("--method", choices=("direct", "morph"), help="e2: override the config's co-design method")
-    p.add_argument("--jobs", type=int, default=1, help="e1: runs trained at once, one local process each")
+    p.add_argument("--jobs", type=int, default=1, help="e1: runs trained at once, one local process each; "
+                   "with --seeds: seeds run at once")
+    p.add_argument("--seed", type=int, help="override the config's seed")
+    p.add_argument("--seeds", metavar="A-B", help="run once per seed (e.g. 0-4) into RUN_DIR/seedS, then the "
+                   "statistics over seeds (seeds_report.md)")
     p.add_argument("--ray", metavar="ADDRESS", help="e1: run the sweep as tasks on the Ray cluster at ADDRESS "
                    "(e.g. 10.0.0.5:6379, or auto) instead of local processes; results land in --run-dir alike")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads, overriding the config's (default: the config's, else 1)")
@@ -226,15 +231,23 @@ def _cmaes(args) -> int:
 def _experiment(args) -> int:
     from .experiments import run_e1, run_e2, run_manifold
     log = lambda s: print(s, flush=True)  # noqa: E731
+    if args.seeds is not None:
+        from .seeds import parse_seeds, run_seeds
+        run_seeds(args.name, args.config, args.run_dir, parse_seeds(args.seeds), jobs=args.jobs, method=args.method,
+                  threads=args.threads, log=log)
+        return 0
+    if args.name == "e3":
+        raise ValueError("experiment e3: give --seeds (a single E3 run is `tentacle-codesign train --config ...`)")
     # training runs take their thread count from the config (--threads overrides it there);
     # the manifold analysis trains nothing and follows --threads directly
     torch.set_num_threads(args.threads or 1)
     if args.name == "e1":
-        run_e1(args.config, args.run_dir, jobs=args.jobs, log=log, ray_address=args.ray, threads=args.threads)
+        run_e1(args.config, args.run_dir, jobs=args.jobs, log=log, ray_address=args.ray, threads=args.threads,
+               seed=args.seed)
     elif args.name == "manifold":
         run_manifold(args.config, args.run_dir, log=log)
     else:
-        run_e2(args.config, args.run_dir, method=args.method, log=log, threads=args.threads)
+        run_e2(args.config, args.run_dir, method=args.method, log=log, threads=args.threads, seed=args.seed)
     return 0
 
 

@@ -64,6 +64,14 @@ RUN_KEYS = ("design", "free", "seed", "num_envs", "budget_steps", "checkpoint_ev
             "morph", "stages", "bounds", "threads")
 
 
+def _override(cfg: dict, threads: int | None, seed: int | None) -> None:
+    """Command-line overrides of an experiment config's torch thread count and seed."""
+    if threads is not None:
+        cfg["threads"] = int(threads)
+    if seed is not None:
+        cfg["seed"] = int(seed)
+
+
 def _method_data(cfg: dict, method: str) -> dict:
     """An experiment config's run fields for one method: the shared ones (``stages`` only for
     the methods that optimise a design u, ``cmaes`` only for baseline (c)), then that method's
@@ -154,12 +162,11 @@ def _plot_e2(states: dict, histories: dict, path: Path, method: str) -> None:
 
 
 def run_e2(config_path: str | Path, run_dir: str | Path, method: str | None = None, log=print,
-           threads: int | None = None) -> dict:
+           threads: int | None = None, seed: int | None = None) -> dict:
     """Run E2 (see the module docstring); writes report.md, e2.png and results.json in run_dir.
-    ``threads`` overrides the config's torch thread count (default: the config's, else 1)."""
+    ``threads`` and ``seed`` override the config's (torch thread count, default 1; seed)."""
     cfg = _check_e2(load_config(config_path))
-    if threads is not None:
-        cfg["threads"] = int(threads)
+    _override(cfg, threads, seed)
     method = method or cfg.get("method")
     if method not in METHODS or method == "fixed":
         raise ValueError(f"method: E2 co-designs, so it must be 'direct' or 'morph', got {method!r}")
@@ -277,13 +284,12 @@ def e1_runs(cfg: dict) -> dict[str, Job]:
 
 
 def run_e1(config_path: str | Path, run_dir: str | Path, jobs: int = 1, log=print, ray_address: str | None = None,
-           threads: int | None = None) -> dict:
+           threads: int | None = None, seed: int | None = None) -> dict:
     """Run E1 (all goals, the co-design method and the baselines) as a sweep (local processes, or
     Ray tasks at ``ray_address``; :mod:`tentacle_codesign.sweep`) and write report.md, e1.png,
     results.json."""
     cfg = load_config(config_path)
-    if threads is not None:
-        cfg["threads"] = int(threads)
+    _override(cfg, threads, seed)
     runs = e1_runs(cfg)
     run_dir = Path(run_dir)
     metrics = run_sweep(runs, run_dir, jobs, log, ray_address=ray_address)
