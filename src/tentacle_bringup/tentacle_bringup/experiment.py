@@ -238,12 +238,74 @@ def run(args) -> int:
     return 1 if bad else 0
 
 
+def run_seeds(args) -> int:
+    """The experiment once per seed (a new build and camera noise each, one graph at a time), then
+    Table I over builds, in ``seeds_report.md`` / ``seeds.json`` of the run directory.
+
+    The build is the unit of replication (episodes on one build differ only by camera noise),
+    so a run is one build's mean final distance: per policy and mode, the mean and IQM over the
+    builds with 95 % percentile bootstrap intervals over the builds (tentacle_model.stats);
+    success rates count every episode."""
+    import copy
+    import csv
+    import json
+    import math
+
+    from tentacle_model.stats import SUCCESS_MM, parse_seeds, summarize
+
+    seeds = parse_seeds(args.seeds)
+    root = Path(args.out or user_output_dir("runs") / "experiment" / f"seeds_{args.seeds}").resolve()
+    codes, groups, t0 = [], {}, time.monotonic()
+    for s in seeds:
+        one = copy.copy(args)
+        one.seed, one.seeds, one.out = s, None, str(root / f"seed{s}")
+        if (root / f"seed{s}" / "episodes.csv").exists():  # a finished seed is reused, as in the co-design sweeps
+            print(f"experiment: seed {s} finished earlier, reusing {one.out}", flush=True)
+            codes.append(0)
+        else:
+            codes.append(run(one))
+        with open(root / f"seed{s}" / "episodes.csv", newline="") as fh:
+            for row in csv.DictReader(fh):
+                if row["outcome"] != "incomplete" and row["mode"] != "excitation" and \
+                        math.isfinite(float(row["final_distance_mm"])):
+                    groups.setdefault((row["policy"], row["mode"]), {}).setdefault(f"build {s}", []).append(
+                        float(row["final_distance_mm"]))
+    table = {}
+    for (p, m), by_build in sorted(groups.items()):
+        episodes = np.concatenate([np.asarray(v) for v in by_build.values()])
+        row = summarize({"builds": [float(np.mean(v)) for v in by_build.values()]})
+        row.update({f"within_{t:g}mm": float(np.mean(episodes <= t)) for t in SUCCESS_MM}, episodes=int(episodes.size))
+        table[f"{p} {m}"] = row
+    wall = time.monotonic() - t0
+    lines = [f"# Table I over seeds {args.seeds} ({len(seeds)} builds), {args.graph} graph", "",
+             f"{args.episodes} episodes per mode and build; wall {wall / 60:.1f} min. Final distance to the goal, mm. "
+             "A run is one build's mean over its episodes (the build is what a seed changes); intervals: 95 % "
+             "percentile bootstrap over the builds (scipy.stats.bootstrap); success rates over all episodes.", "",
+             "| policy, mode | builds | episodes | mean [95 % CI] | IQM [95 % CI] | median | "
+             + " | ".join(f"≤ {t:g} mm" for t in SUCCESS_MM) + " |",
+             "|---|---:|---:|---|---|---:|" + "---:|" * len(SUCCESS_MM)]
+    for k, v in table.items():
+        lines.append(f"| {k} | {v['runs']} | {v['episodes']} | {v['mean_mm']:.2f} [{v['mean_ci_mm'][0]:.2f}, {v['mean_ci_mm'][1]:.2f}] | "
+                     f"{v['iqm_mm']:.2f} [{v['iqm_ci_mm'][0]:.2f}, {v['iqm_ci_mm'][1]:.2f}] | {v['median_mm']:.2f} | "
+                     + " | ".join(f"{100 * v[f'within_{t:g}mm']:.0f} %" for t in SUCCESS_MM) + " |")
+    lines += ["", "Paper (one rig, 20 episodes per mode): pulley-radii stage open 13.27 ± 7.28, closed "
+              "6.30 ± 2.87 mm.", ""]
+    (root / "seeds_report.md").write_text("\n".join(lines))
+    (root / "seeds.json").write_text(json.dumps({"seeds": seeds, "wall_seconds": wall, "table": table,
+                                                  "by_build": {f"{p} {m}": g for (p, m), g in groups.items()}},
+                                                 indent=1))
+    print("\n".join(lines), flush=True)
+    return max(codes)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="tentacle-experiment", description=__doc__.split("\n\n")[0])
     ap.add_argument("--policy", default="e2_stage1_rig", help="artifact directory or name (config/policies)")
     ap.add_argument("--episodes", type=int, default=20, help="episodes per mode (default 20, the paper's)")
     ap.add_argument("--graph", default="emulated", choices=sorted(GRAPHS))
     ap.add_argument("--seed", type=int, default=0, help="seeds the build's fabrication errors and the camera noise")
+    ap.add_argument("--seeds", metavar="A-B", help="run once per seed (a new build each) into OUT/seedS, then "
+                    "Table I over builds with intervals (seeds_report.md)")
     ap.add_argument("--out", help="run directory (default runs/experiment/<policy>_<graph>_seed<S>_<UTC> "
                                   "of the working directory)")
     ap.add_argument("--bags", help="where the bag goes (default bags/ of the working directory)")
@@ -264,8 +326,11 @@ def main(argv=None) -> int:
     if args.seed < 0:
         ap.error(f"--seed: must be >= 0, got {args.seed}")
     try:
-        return run(args)
+        return run_seeds(args) if args.seeds else run(args)
     except (ArtifactError, GraphError, InputNotFoundError) as exc:
+        print(f"tentacle-experiment: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # e.g. --seeds
         print(f"tentacle-experiment: {exc}", file=sys.stderr)
         return 2
     except (RuntimeError, RunnerError, TimeoutError) as exc:

@@ -78,6 +78,8 @@ COMMANDS = {
         "src/tentacle_codesign/test/test_experiments.py::test_manifold_analysis_writes_a_report",
     "tentacle-codesign export":
         "src/tentacle_codesign/test/test_export.py::test_export_writes_a_policy_that_runs_without_the_package",
+    "tentacle-codesign experiment e3":
+        "src/tentacle_codesign/test/test_seeds.py::test_a_seed_sweep_runs_each_seed_and_reports_intervals",
     "tentacle-codesign reproduce":
         "src/tentacle_codesign/test/test_reproducibility.py::test_reproduce_matches_a_recorded_run_and_catches_a_tampered_one",
     "tentacle-codesign finetune": "src/tentacle_codesign/test/test_finetune.py::"

@@ -49,3 +49,20 @@ def test_emulated_rig_two_plus_two_episodes_closed_loop_no_worse(tmp_path):
     assert (out / "build.yaml").is_file() and (out / "calibration" / "tag_calibration.yaml").is_file()
     (bag,) = bags.iterdir()  # one bag directory, finished: metadata.yaml beside its MCAP file
     assert sorted(p.name for p in bag.iterdir()) == sorted(["metadata.yaml", f"{bag.name}_0.mcap"])
+
+
+def test_over_seeds_table_one_gets_intervals_per_mode(tmp_path):
+    """Two builds (seeds) on the sim graph, one episode per mode each: the seed report."""
+    out = tmp_path / "seeds"
+    proc = subprocess.run([str(Path(sys.prefix) / "bin" / "tentacle-experiment"), "--graph", "sim", "--episodes", "1",
+                           "--seeds", "0-1", "--out", str(out), "--bags", str(tmp_path / "bags")],
+                          capture_output=True, text=True, timeout=420, cwd=REPO, env={**os.environ})
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    import json
+    result = json.loads((out / "seeds.json").read_text())
+    assert result["seeds"] == [0, 1] and (out / "seed0" / "episodes.csv").exists() and (out / "seed1").is_dir()
+    rows = result["table"]
+    assert set(rows) == {"e2_stage1_rig open", "e2_stage1_rig closed"}, rows
+    for row in rows.values():
+        assert row["runs"] == 2 and row["episodes"] == 2 and row["mean_ci_mm"][0] <= row["mean_mm"] <= row["mean_ci_mm"][1]
+    assert "IQM [95 % CI]" in (out / "seeds_report.md").read_text()

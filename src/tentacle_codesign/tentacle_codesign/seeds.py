@@ -21,21 +21,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .stats import SUCCESS_MM, plot_profiles, summarize
-
-
-def parse_seeds(text: str) -> list[int]:
-    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,3,7"`` -> [0, 3, 7]. Raises ValueError naming --seeds."""
-    try:
-        seeds = []
-        for part in str(text).split(","):
-            a, _, b = part.strip().partition("-")
-            seeds += list(range(int(a), int(b) + 1)) if b else [int(a)]
-    except ValueError:
-        raise ValueError(f"--seeds: must be a range A-B or a list A,B,C of integers >= 0, got {text!r}") from None
-    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
-        raise ValueError(f"--seeds: must name distinct integers >= 0, got {text!r}")
-    return seeds
+from tentacle_model.stats import SUCCESS_MM, parse_seeds, plot_profiles, summarize  # noqa: F401 (parse_seeds: cli)
 
 
 def scores(name: str, seed_dir: Path) -> dict:
@@ -128,10 +114,13 @@ def seeds_markdown(result: dict) -> str:
         lines.append(f"| {m} | {s['runs']} | {s['mean_mm']:.3f} [{s['mean_ci_mm'][0]:.3f}, {s['mean_ci_mm'][1]:.3f}] | "
                      f"{s['iqm_mm']:.3f} [{s['iqm_ci_mm'][0]:.3f}, {s['iqm_ci_mm'][1]:.3f}] | {s['median_mm']:.3f} | "
                      + " | ".join(f"{100 * s[f'within_{x:g}mm']:.0f} %" for x in SUCCESS_MM) + " |")
-    lines += ["", "Per task, each seed's final distance (mm):", ""]
+    lines += ["", "Per task (each alone; each seed's final distance in mm after the colon):", ""]
     for m, t in result["methods"].items():
         for task, values in t["by_task"].items():
-            lines.append(f"- {m}, {task}: " + ", ".join(f"{v:.3f}" for v in values))
+            s = summarize({task: values})
+            lines.append(f"- {m}, {task}: mean {s['mean_mm']:.3f} [{s['mean_ci_mm'][0]:.3f}, {s['mean_ci_mm'][1]:.3f}], "
+                         f"IQM {s['iqm_mm']:.3f} [{s['iqm_ci_mm'][0]:.3f}, {s['iqm_ci_mm'][1]:.3f}]: "
+                         + ", ".join(f"{v:.3f}" for v in values))
     if result.get("paper_result_mm"):
         lines += ["", f"The paper (one run): {result['paper_result_mm']}"]
     lines += ["", "![performance profile](profile.png)", ""]

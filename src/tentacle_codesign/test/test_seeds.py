@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from tentacle_codesign.seeds import parse_seeds
-from tentacle_codesign.stats import iqm, performance_profile, stratified_interval, summarize
+from tentacle_model.stats import iqm, parse_seeds, performance_profile, stratified_interval, summarize
 
 REPO = Path(__file__).resolve().parents[3]
 EXE = str(REPO / ".venv" / "bin" / "tentacle-codesign")

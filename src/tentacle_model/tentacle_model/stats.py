@@ -1,4 +1,4 @@
-"""Results over seeds: interquartile mean, stratified bootstrap intervals, success rates, profiles.
+"""Results over seeds (co-design experiments, rig runs): interquartile mean, stratified bootstrap intervals, success rates, profiles.
 
 Deep-RL results are judged over seeds with intervals (Agarwal et al. 2021, "Deep RL at the
 Edge of the Statistical Precipice"). The scores here are final distances (mm, lower is
@@ -14,6 +14,20 @@ import numpy as np
 from scipy import stats as sps
 
 SUCCESS_MM = (1.0, 2.0, 5.0)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,3,7"`` -> [0, 3, 7]. Raises ValueError naming --seeds."""
+    try:
+        seeds = []
+        for part in str(text).split(","):
+            a, _, b = part.strip().partition("-")
+            seeds += list(range(int(a), int(b) + 1)) if b else [int(a)]
+    except ValueError:
+        raise ValueError(f"--seeds: must be a range A-B or a list A,B,C of integers >= 0, got {text!r}") from None
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds: must name distinct integers >= 0, got {text!r}")
+    return seeds
 
 
 def iqm(x) -> float:
