@@ -196,7 +196,8 @@ def run_e2(config_path: str | Path, run_dir: str | Path, method: str | None = No
                        "final_distance_mm": ev["mean_final_distance_mm"], "success": ev["success_rate"] > 0,
                        "paper_final_distance_mm": paper.get(key), "design": m["design"]})
     results = {"experiment": "e2", "method": method, "config_file": str(config_path), "stages": stages,
-               "frozen_in_stage2": frozen, "initial_design": d0.to_dict(), "seed": cfg.get("seed", 0)}
+               "frozen_in_stage2": frozen, "initial_design": d0.to_dict(), "seed": cfg.get("seed", 0),
+               "threads": stage1.threads}
     (run_dir / "results.json").write_text(json.dumps(results, indent=1))
     (run_dir / "report.md").write_text(_e2_markdown(results, cfg, d0, d1, d2))
     for s in stages:
@@ -222,7 +223,7 @@ def _e2_markdown(results: dict, cfg: dict, d0, d1, d2) -> str:
     notes = cfg.get("notes", "").strip()
     return f"""# E2: goal reaching via online hardware updates ({results['method']})
 
-Config `{results['config_file']}`, seed {results['seed']}. Stage 1 co-designs the
+Config `{results['config_file']}`, seed {results['seed']}, {results.get('threads', 1)} torch thread(s). Stage 1 co-designs the
 parameters that need re-fabrication and a policy for the first goal; stage 2 keeps them
 (frozen: {', '.join(f for f, v in results['frozen_in_stage2'].items() if v)}) and co-designs
 only the pre-elongations and a new policy for the second goal. Distances: the deterministic
@@ -317,7 +318,8 @@ def run_e1(config_path: str | Path, run_dir: str | Path, jobs: int = 1, log=prin
                    "built_median_of_medians_mm": float(np.median([r[f"{m}_built"]["median_mm"] for r in table]))}
                for m in methods}
     results = {"experiment": "e1", "config_file": str(config_path), "methods": methods, "goals": table,
-               "summary": summary, "paper_result_mm": cfg.get("paper_result_mm")}
+               "summary": summary, "paper_result_mm": cfg.get("paper_result_mm"), "seed": cfg.get("seed", 0),
+               "threads": cfg.get("threads", 1)}
     (run_dir / "results.json").write_text(json.dumps(results, indent=1))
     _plot_e1(run_dir, table, methods, metrics)
     cols = []   # (header, row key, format)
@@ -336,7 +338,8 @@ def run_e1(config_path: str | Path, run_dir: str | Path, jobs: int = 1, log=prin
                       f"{v['mean_seconds_per_goal']:.0f} s of one core per goal; as built (median over goals of "
                       f"the median) {v['built_median_of_medians_mm']:.2f} mm" for m, v in summary.items())
     (run_dir / "report.md").write_text(
-        f"# E1: goal reaching via re-fabrication\n\nConfig `{config_path}`; one run per goal and method "
+        f"# E1: goal reaching via re-fabrication\n\nConfig `{config_path}`, seed {results['seed']}, "
+        f"{results['threads']} torch thread(s); one run per goal and method "
         f"(`goalK_METHOD/`), final distances of the deterministic policy on the exact model of each run's "
         f"design (read back from its YAML); seconds are each run's training time on one core. "
         f"Paper: {cfg.get('paper_result_mm')} mm mean (simulation), the initial design reaching 1 of 9 goals. "
