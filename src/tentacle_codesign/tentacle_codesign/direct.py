@@ -35,7 +35,7 @@ import numpy as np
 import torch
 
 from .design_space import DesignSpace
-from .env import ReachConfig, built, rollout, settle
+from .env import ReachConfig, build_errors, built, rollout, settle
 from .config_fields import check_fields
 
 
@@ -134,6 +134,14 @@ class StagesConfig:
         refine_steps: design-gradient steps on the final distance after training (0: none).
         refine_lr: Adam learning rate on u of the refinement, > 0.
         refine_batch: rollouts per refinement gradient, >= 1 (1 for a fixed goal and start).
+        warm_start_builds: builds of each candidate the static search must also reach the goal
+            on (the task's fabrication tolerances; 0: the design alone), >= 0.
+        policy_refine_steps: exact-gradient steps on the policy after the design refinement
+            (:func:`tentacle_codesign.robust.refine_policy`, over builds and the rig's sensing
+            as the task draws them; 0: none), >= 0.
+        policy_refine_batch: its rollouts, >= 1; policy_refine_lr: its Adam step, > 0.
+        policy_refine_design_lr: > 0 moves the design with the policy in that stage (Adam
+            step on u), 0 keeps it.
     """
 
     warm_start: int = 0
@@ -141,11 +149,21 @@ class StagesConfig:
     refine_steps: int = 0
     refine_lr: float = 0.01
     refine_batch: int = 1
+    warm_start_builds: int = 0
+    policy_refine_steps: int = 0
+    policy_refine_batch: int = 256
+    policy_refine_lr: float = 1e-3
+    policy_refine_design_lr: float = 0.0
 
     def __post_init__(self):
         if not self.refine_lr > 0:
             raise ValueError(f"stages.refine_lr: must be > 0, got {self.refine_lr}")
-        for name, least in (("warm_start", 0), ("warm_start_iters", 1), ("refine_steps", 0), ("refine_batch", 1)):
+        if not self.policy_refine_lr > 0:
+            raise ValueError(f"stages.policy_refine_lr: must be > 0, got {self.policy_refine_lr}")
+        if not self.policy_refine_design_lr >= 0:
+            raise ValueError(f"stages.policy_refine_design_lr: must be >= 0, got {self.policy_refine_design_lr}")
+        for name, least in (("warm_start", 0), ("warm_start_iters", 1), ("refine_steps", 0), ("refine_batch", 1),
+                            ("warm_start_builds", 0), ("policy_refine_steps", 0), ("policy_refine_batch", 1)):
             value = getattr(self, name)
             if int(value) != value or value < least:
                 raise ValueError(f"stages.{name}: must be an integer >= {least}, got {value!r}")
@@ -153,7 +171,9 @@ class StagesConfig:
 
     @property
     def active(self) -> bool:
-        return self.warm_start > 0 or self.refine_steps > 0
+        """Whether a stage moves the design (which method ``fixed`` may not)."""
+        return self.warm_start > 0 or self.refine_steps > 0 or (self.policy_refine_steps > 0
+                                                                 and self.policy_refine_design_lr > 0)
 
     @classmethod
     def from_dict(cls, data: dict) -> "StagesConfig":
@@ -194,7 +214,8 @@ def refine_design(space: DesignSpace, task: ReachConfig, policy, u: torch.Tensor
 
 
 def static_search(space: DesignSpace, goal, samples: int, iters: int, seed: int = 0,
-                  lr: float = 0.1, tolerance: float = 1e-4) -> tuple[torch.Tensor, dict]:
+                  lr: float = 0.1, tolerance: float = 1e-4, builds: int = 0,
+                  tolerances: dict | None = None) -> tuple[torch.Tensor, dict]:
     """Designs that can hold the tip at ``goal``: min over (φ, θ_A) of ‖x_ee(φ, θ_A) − goal‖².
 
     Multi-start Adam, batched: the base design and ``samples`` designs uniform in the bounds
@@ -204,6 +225,12 @@ def static_search(space: DesignSpace, goal, samples: int, iters: int, seed: int 
     Of the candidates that end within ``tolerance`` (m), the one nearest the base design
     (unit coordinates of :meth:`DesignSpace.to_unit`) wins: the least re-fabrication.
     Without any, the one with the smallest distance.
+
+    With ``builds`` > 0 a candidate must also hold the tip at each goal on that many builds of
+    it (``tolerances``: field -> ± m, :func:`~tentacle_codesign.env.build_errors`; drawn once),
+    each build with its own winch command, as a closed-loop policy would find it: a design
+    that reaches a goal only on a fold of its workspace (a slack tendon, a winch at its limit)
+    loses it on most builds, and its distance is then its worst build's.
 
     Args:
         goal: (2,) or (G, 2) m, base frame: one goal, or goals one design must reach each.
@@ -217,20 +244,28 @@ def static_search(space: DesignSpace, goal, samples: int, iters: int, seed: int 
     target = torch.as_tensor(np.array(goal, dtype=np.float64))
     single = target.dim() == 1
     target = target.reshape(-1, 2)
-    n_goals = target.shape[0]
+    n_goals, rows = target.shape[0], target.shape[0] * (int(builds) + 1)
     g = torch.Generator().manual_seed(int(seed))
     x = torch.rand(int(samples), space.dim, generator=g, dtype=torch.float64).clamp(0.01, 0.99)
     u = torch.cat([space.encode(inset=0.02)[None], x.log() - (-x).log1p()]).requires_grad_(True)
     lim = torch.tensor(np.array(space.base.winch_limits, dtype=np.float64))
     lo, hi = lim[:, 0], lim[:, 1]
-    v = (0.5 * torch.randn(u.shape[0], n_goals, lim.shape[0], generator=g, dtype=torch.float64)).requires_grad_(True)
+    v = (0.5 * torch.randn(u.shape[0], rows, lim.shape[0], generator=g, dtype=torch.float64)).requires_grad_(True)
+    errors = None
+    if int(builds) > 0:   # row (goal j, build b): build 0 is the design itself
+        errors = build_errors(tolerances or {}, space.tensors(u[0].detach()), int(builds) + 1, g)
+        errors = {f: torch.cat([torch.zeros_like(e[:1]), e[1:]]).repeat((n_goals * u.shape[0],) + (1,) * (e.dim() - 1))
+                  for f, e in errors.items()}
+        target = target.repeat_interleave(int(builds) + 1, 0)
     optimizer = torch.optim.Adam([u, v], lr=lr)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=int(iters), eta_min=0.01 * lr)
 
-    def squared_distances():   # (K, G) m²; no sqrt: its gradient at a goal hit exactly is NaN
-        design = space.tensors(u.repeat_interleave(n_goals, 0))
+    def squared_distances():   # (K, rows) m²; no sqrt: its gradient at a goal hit exactly is NaN
+        design = space.tensors(u.repeat_interleave(rows, 0))
+        if errors is not None:
+            design = built(design, errors)
         _, _, ee = settle(design, (lo + (hi - lo) * torch.sigmoid(v)).reshape(-1, lim.shape[0]))
-        return ((ee.reshape(u.shape[0], n_goals, 2) - target) ** 2).sum(-1)
+        return ((ee.reshape(u.shape[0], rows, 2) - target) ** 2).sum(-1)
 
     for _ in range(int(iters)):
         # a sum: each candidate's gradient is its own (Adam normalises the scale per entry)
@@ -244,7 +279,7 @@ def static_search(space: DesignSpace, goal, samples: int, iters: int, seed: int 
         change = ((torch.sigmoid(u) - torch.as_tensor(space.to_unit())) ** 2).sum(-1)
         ok = d < tolerance
         pick = int(torch.where(ok, change, torch.inf).argmin()) if bool(ok.any()) else int(d.argmin())
-        wa = lo + (hi - lo) * torch.sigmoid(v[pick])
+        wa = (lo + (hi - lo) * torch.sigmoid(v[pick]))[::int(builds) + 1]   # the design's own commands
     return u[pick].detach().clone(), {"distance_m": float(d[pick]), "winch_angles": (wa[0] if single else wa).tolist(),
                                       "reached": int(ok.sum()), "candidates": int(u.shape[0]),
-                                      "tolerance_m": float(tolerance)}
+                                      "tolerance_m": float(tolerance), "builds": int(builds)}

@@ -70,6 +70,18 @@ class ReachConfig:
             off by a uniform error within ± these (l_pre clipped at 0), hidden from the
             observation, so a policy learns to reach on the builds a printer and a slider
             make (:func:`build_errors`). 0 (default): every episode on the exact design.
+        joint_noise: std of the observed θ_J, rad (the camera estimator: about 0.001,
+            ``bench/bench_vision.py``'s p95 of 0.002 rad), >= 0.
+        tip_noise: std of each observed coordinate of x_ee, m (the camera: about 0.0002), >= 0.
+        winch_noise: std of the observed θ_A, rad (the XM430 encoder's 0.0015 rad step:
+            about 0.0005), >= 0.
+        servo_error: every winch ends uniform within ± this of its command (clipped to
+            the winch limits), rad, >= 0: the servo's tracking error under the tendon load
+            (the policy node's settle rule accepts 0.02 rad).
+        obs_lag: the observed θ_J and x_ee come from a camera frame that lags the end of
+            the step by a uniform fraction in [0, obs_lag] of the step's motion, in [0, 1].
+        The last five are the rig's sensing and actuation (:func:`sense`, :func:`servo`);
+        0 (default): the policy observes the exact state and the winch reaches its command.
     """
 
     goal: tuple[float, float] | None = None
@@ -84,6 +96,11 @@ class ReachConfig:
     radius_error: float = 0.0
     length_error: float = 0.0
     pre_elongation_error: float = 0.0
+    joint_noise: float = 0.0
+    tip_noise: float = 0.0
+    winch_noise: float = 0.0
+    servo_error: float = 0.0
+    obs_lag: float = 0.0
 
     def __post_init__(self):
         if (self.goal is None) == (self.goal_center is None):
@@ -102,11 +119,15 @@ class ReachConfig:
             raise ValueError(f"action_mode: must be one of {ACTION_MODES}, got {self.action_mode!r}")
         for name, strict in (("max_step", True), ("bonus_radius", True), ("bonus", False),
                              ("goal_radius", False), ("init_winch_noise", False), ("radius_error", False),
-                             ("length_error", False), ("pre_elongation_error", False)):
+                             ("length_error", False), ("pre_elongation_error", False), ("joint_noise", False),
+                             ("tip_noise", False), ("winch_noise", False), ("servo_error", False),
+                             ("obs_lag", False)):
             v = float(getattr(self, name))
             if not np.isfinite(v) or v < 0 or (strict and v == 0):
                 raise ValueError(f"{name}: must be finite and {'>' if strict else '>='} 0, got {v!r}")
             object.__setattr__(self, name, v)
+        if self.obs_lag > 1:
+            raise ValueError(f"obs_lag: must be in [0, 1] (a fraction of the step), got {self.obs_lag!r}")
 
     @property
     def multi_goal(self) -> bool:
@@ -117,6 +138,11 @@ class ReachConfig:
         """Field -> ± fabrication error (m) of :func:`build_errors`."""
         return {"flexion_radii": self.radius_error, "link_lengths": self.length_error,
                 "pre_elongation": self.pre_elongation_error}
+
+    @property
+    def noisy(self) -> bool:
+        """Whether the policy senses and actuates like the rig (noise, lag, servo error)."""
+        return any(getattr(self, f) > 0 for f in SENSING_FIELDS)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -178,6 +204,37 @@ def reward(config: ReachConfig, ee: torch.Tensor, goal: torch.Tensor):
     sq = ((ee - goal) ** 2).sum(-1)
     dist = sq.sqrt()
     return -sq + config.bonus * (dist < config.bonus_radius).to(sq.dtype), dist
+
+
+SENSING_FIELDS = ("joint_noise", "tip_noise", "winch_noise", "servo_error", "obs_lag")
+
+
+def sense(config: ReachConfig, generator: torch.Generator, joint_angles, winch_angles, ee, previous=None):
+    """What the rig's sensors report of a state: (θ_J, θ_A, x_ee) with the task's sensor noise,
+    and the camera's lag towards ``previous`` = (θ_J, x_ee) before the step (None: no lag).
+    Draws only for the nonzero fields, so a noise-free task leaves the generator as it was."""
+    c, e = config, joint_angles.shape[0]
+    kw = {"generator": generator, "dtype": joint_angles.dtype, "device": joint_angles.device}
+    if c.obs_lag > 0 and previous is not None:
+        lag = c.obs_lag * torch.rand(e, 1, **kw)
+        joint_angles = joint_angles + lag * (previous[0] - joint_angles)
+        ee = ee + lag * (previous[1] - ee)
+    if c.joint_noise > 0:
+        joint_angles = joint_angles + c.joint_noise * torch.randn(joint_angles.shape, **kw)
+    if c.winch_noise > 0:
+        winch_angles = winch_angles + c.winch_noise * torch.randn(winch_angles.shape, **kw)
+    if c.tip_noise > 0:
+        ee = ee + c.tip_noise * torch.randn(ee.shape, **kw)
+    return joint_angles, winch_angles, ee
+
+
+def servo(config: ReachConfig, generator: torch.Generator, design: dict, target: torch.Tensor) -> torch.Tensor:
+    """Where the winches end for a command (E, M) rad: within ± ``servo_error`` of it, inside the limits."""
+    if config.servo_error == 0:
+        return target
+    u = torch.rand(target.shape, generator=generator, dtype=target.dtype, device=target.device)
+    lim = design["winch_limits"]
+    return torch.minimum(torch.maximum(target + config.servo_error * (2 * u - 1), lim[..., 0]), lim[..., 1])
 
 
 def observe(config: ReachConfig, joint_angles, winch_angles, ee, goal):
@@ -272,9 +329,12 @@ class TentacleReachEnv:
         errors = {f"build_error_{f}": v for f, v in
                   build_errors(c.build_tolerances, self.design, e, self.generator).items()} if self.builds else {}
         theta, wa, ee = settle(self._design_of(errors), wa)
-        return {"joint_angles": theta, "winch_angles": wa, "end_effector": ee, "goal": goals.clone(),
-                "t": torch.zeros(e, dtype=torch.long, device=self.device),
-                "episode_return": torch.zeros(e, dtype=torch.float64, device=self.device), **errors}
+        state = {"joint_angles": theta, "winch_angles": wa, "end_effector": ee, "goal": goals.clone(),
+                 "t": torch.zeros(e, dtype=torch.long, device=self.device),
+                 "episode_return": torch.zeros(e, dtype=torch.float64, device=self.device), **errors}
+        if c.noisy:   # what the policy sees, drawn once per state (a state entry like the others)
+            state["observation"] = observe(c, *sense(c, self.generator, theta, wa, ee), goals)
+        return state
 
     @property
     def builds(self) -> bool:
@@ -295,6 +355,8 @@ class TentacleReachEnv:
 
     def observation(self) -> torch.Tensor:
         s = self.state
+        if "observation" in s:
+            return s["observation"]
         return observe(self.config, s["joint_angles"], s["winch_angles"], s["end_effector"], s["goal"])
 
     @torch.no_grad()
@@ -308,6 +370,8 @@ class TentacleReachEnv:
         """Next (θ_J (E, N) rad, θ_A (E, M) rad, x_ee (E, 2) m) from the current state and an
         action: the exact equilibrium of the winch command (MORPH's proxy env overrides this)."""
         target = command(self.config, self.design, self.state["winch_angles"], action)
+        if self.config.servo_error > 0:
+            target = servo(self.config, self.generator, self.design, target)
         return settle(self._design_of(self.state), target)
 
     @torch.no_grad()
@@ -324,6 +388,9 @@ class TentacleReachEnv:
         ret = s["episode_return"] + r
         self.state = {**s, "joint_angles": theta, "winch_angles": wa, "end_effector": ee, "t": t,
                       "episode_return": ret}
+        if c.noisy:
+            previous = (s["joint_angles"], s["end_effector"])
+            self.state["observation"] = observe(c, *sense(c, self.generator, theta, wa, ee, previous), s["goal"])
         final_obs = self.observation()
         done = t >= c.horizon
         info = {"final_obs": final_obs, "done": done, "episode_return": ret[done], "final_distance": dist[done],
@@ -350,7 +417,7 @@ class TentacleReachEnv:
 
 
 def rollout(design: dict, config: ReachConfig, policy, goals: torch.Tensor, init_winch: torch.Tensor | None = None,
-            horizon: int | None = None) -> dict:
+            horizon: int | None = None, generator: torch.Generator | None = None) -> dict:
     """Roll a deterministic policy through the exact model, differentiably.
 
     Args:
@@ -359,6 +426,9 @@ def rollout(design: dict, config: ReachConfig, policy, goals: torch.Tensor, init
         goals: (E, 2) m.
         init_winch: (E, M) rad initial winch angles (default 0).
         horizon: steps (default ``config.horizon``).
+        generator: with one, the policy senses and the winches move as on the rig (the
+            task's noise, lag and servo error, :func:`sense`, :func:`servo`; the noise is a
+            constant of the graph, so the rollout stays differentiable); None: exact.
 
     Returns:
         dict with ``return`` (E,), ``final_distance`` (E,) m, ``distances`` (T, E) m,
@@ -367,12 +437,16 @@ def rollout(design: dict, config: ReachConfig, policy, goals: torch.Tensor, init
     e = goals.shape[0]
     m = design["flexion_radii"].shape[-2]
     wa = torch.zeros(e, m, dtype=torch.float64, device=goals.device) if init_winch is None else init_winch
+    noisy = generator is not None and config.noisy
     theta, wa, ee = settle(design, wa)
+    seen = sense(config, generator, theta, wa, ee) if noisy else (theta, wa, ee)
     total = torch.zeros(e, dtype=torch.float64, device=goals.device)
     dists, ees, was = [], [ee], [wa]
     for _ in range(horizon or config.horizon):
-        action = policy(observe(config, theta, wa, ee, goals))
-        theta, wa, ee = settle(design, command(config, design, wa, action))
+        target = command(config, design, wa, policy(observe(config, *seen, goals)))
+        previous = (theta, ee)
+        theta, wa, ee = settle(design, servo(config, generator, design, target) if noisy else target)
+        seen = sense(config, generator, theta, wa, ee, previous) if noisy else (theta, wa, ee)
         r, d = reward(config, ee, goals)
         total = total + r
         dists.append(d)

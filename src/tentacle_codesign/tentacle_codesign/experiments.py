@@ -27,7 +27,8 @@ from tentacle_model import TendonDesign, forward_kinematics, solve
 from .design_space import design_tensors
 from .env import TentacleReachEnv, paper_goal_to_base, rollout
 from .sweep import Job, run_sweep
-from .training import METHODS, Run, RunConfig, load_config, load_policy, same_config, tolerance_evaluation
+from .robust import RIG_SENSING, build_evaluation
+from .training import METHODS, Run, RunConfig, load_config, load_policy, same_config
 
 E2_KEYS = {"experiment", "method", "design", "seed", "num_envs", "checkpoint_every", "task", "ppo", "direct", "stages",
            "morph", "bounds", "by_method", "stage1", "stage2", "paper_result_mm", "notes"}
@@ -308,14 +309,18 @@ def run_e1(config_path: str | Path, run_dir: str | Path, jobs: int = 1, log=prin
                 row[f"{m}_before_refine"] = refine["rms_final_distance_before_m"] * 1e3
             agent, task, _ = load_policy(run_dir / f"goal{k}_{m}" / "policy.pt")
             design = TendonDesign.from_yaml(run_dir / f"goal{k}_{m}" / "design.yaml")
-            row[f"{m}_built"] = tolerance_evaluation(agent, design, task, seed=k)
+            row.update({f"{m}_{key}": value for key, value in as_built_columns(agent, design, task, seed=k).items()})
         table.append(row)
     summary = {m: {"mean_final_distance_mm": float(np.mean([r[m] for r in table])),
                    "median_final_distance_mm": float(np.median([r[m] for r in table])),
                    "max_final_distance_mm": float(np.max([r[m] for r in table])),
                    "goals_within_2mm": int(sum(r[m] < 2.0 for r in table)),
                    "mean_seconds_per_goal": float(np.mean([r[f"{m}_seconds"] for r in table])),
-                   "built_median_of_medians_mm": float(np.median([r[f"{m}_built"]["median_mm"] for r in table]))}
+                   "built_median_of_medians_mm": float(np.median([r[f"{m}_built"]["median_mm"] for r in table])),
+                   "sensed_median_of_medians_mm": float(np.median([r[f"{m}_sensed"]["median_mm"] for r in table])),
+                   "goals_meeting_build_targets": int(sum(r[f"{m}_built"]["median_mm"] <= 0.5
+                                                          and r[f"{m}_built"]["p95_mm"] <= 2.0
+                                                          and r[f"{m}_sensed"]["median_mm"] <= 1.0 for r in table))}
                for m in methods}
     results = {"experiment": "e1", "config_file": str(config_path), "methods": methods, "goals": table,
                "summary": summary, "paper_result_mm": cfg.get("paper_result_mm"), "seed": cfg.get("seed", 0),
@@ -327,6 +332,8 @@ def run_e1(config_path: str | Path, run_dir: str | Path, jobs: int = 1, log=prin
         if f"{m}_before_refine" in table[0]:
             cols.append((f"{m} before refinement, mm", f"{m}_before_refine", "{:.2f}"))
         cols += [(f"{m}, mm", m, "{:.3f}"), (f"{m} as built, median / p95 mm", f"{m}_built", "built"),
+                 (f"{m} as built + rig sensing, median / p95 mm", f"{m}_sensed", "built"),
+                 (f"{m} build floor, median / p95 mm", f"{m}_floor", "built"),
                  (f"{m}, s", f"{m}_seconds", "{:.0f}")]
     head = "| goal | paper (a, b) | base (x, y) | " + " | ".join(c[0] for c in cols) + " |"
     sep = "|---:|---|---|" + "---:|" * len(cols)
@@ -336,21 +343,41 @@ def run_e1(config_path: str | Path, run_dir: str | Path, jobs: int = 1, log=prin
     lines = "\n".join(f"- {m}: mean {v['mean_final_distance_mm']:.3f} mm, median {v['median_final_distance_mm']:.3f} mm, "
                       f"max {v['max_final_distance_mm']:.3f} mm; {v['goals_within_2mm']}/{len(goals)} goals within 2 mm; "
                       f"{v['mean_seconds_per_goal']:.0f} s of one core per goal; as built (median over goals of "
-                      f"the median) {v['built_median_of_medians_mm']:.2f} mm" for m, v in summary.items())
+                      f"the median) {v['built_median_of_medians_mm']:.2f} mm, with the rig's sensing "
+                      f"{v['sensed_median_of_medians_mm']:.2f} mm; {v['goals_meeting_build_targets']}/{len(goals)} goals "
+                      f"meet median ≤ 0.5 mm, p95 ≤ 2 mm as built and median ≤ 1 mm with the sensing"
+                      for m, v in summary.items())
     (run_dir / "report.md").write_text(
         f"# E1: goal reaching via re-fabrication\n\nConfig `{config_path}`, seed {results['seed']}, "
         f"{results['threads']} torch thread(s); one run per goal and method "
         f"(`goalK_METHOD/`), final distances of the deterministic policy on the exact model of each run's "
         f"design (read back from its YAML); seconds are each run's training time on one core. "
         f"Paper: {cfg.get('paper_result_mm')} mm mean (simulation), the initial design reaching 1 of 9 goals. "
-        f"*As built*: the same policy on 200 builds of the design with every pulley radius and link length "
-        f"off by up to ±0.1 mm and every pre-elongation by up to ±0.2 mm (uniform; `tolerance_evaluation`): "
-        f"what a simulated precision is worth at a printer's and a slider's tolerance. *Before refinement*: "
+        f"*As built*: the same policy on {BUILDS} fresh builds of the design with every pulley radius and link "
+        f"length off by up to ±0.1 mm and every pre-elongation by up to ±0.2 mm (uniform; "
+        f"`robust.build_evaluation`): what a simulated precision is worth at a printer's and a slider's "
+        f"tolerance; *+ rig sensing*: the same builds sensed as the rig senses (`robust.RIG_SENSING`: joint "
+        f"noise 1 mrad, tip noise 0.2 mm per axis, winch noise 0.5 mrad, servo error ±0.01 rad, a camera lag "
+        f"of up to 10 % of the step); *build floor*: the closest each build's exact model brings the tip to "
+        f"the goal over the whole winch range (`floor.reach_floor`), what the design loses before any "
+        f"policy. *Before refinement*: "
         f"the refinement's starting value, the rms final distance over its rollouts (the exact design for a "
         f"fixed goal; `stages.refine_batch` builds when the task has fabrication tolerances)."
         f"\n\n{head}\n{sep}\n{rows}\n\n{lines}\n\n![E1](e1.png)\n")
     log(f"wrote {run_dir / 'report.md'}")
     return results
+
+
+BUILDS = 1000   # builds per as-built evaluation in the E1 report
+
+
+def as_built_columns(agent, design: TendonDesign, task, seed: int) -> dict:
+    """{"built", "sensed", "floor"}: :func:`robust.build_evaluation` stats of a policy on
+    :data:`BUILDS` fresh builds, without and with the rig's sensing, and the builds' floors."""
+    built = build_evaluation(agent, design, task, builds=BUILDS, seed=seed)
+    sensed = build_evaluation(agent, design, task, builds=BUILDS, seed=seed, sensing=RIG_SENSING, floor=False)
+    strip = lambda r: {k: v for k, v in r.items() if k not in ("final_mm", "floor_mm", "floor")}  # noqa: E731
+    return {"built": strip(built), "sensed": strip(sensed), "floor": built["floor"]}
 
 
 def _cell(fmt: str, value) -> str:

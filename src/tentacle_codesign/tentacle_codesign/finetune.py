@@ -17,7 +17,8 @@ continues from the exported policy with its own task and PPO settings, except:
   the action range) and the learning rate is 3e-4, so training refines the policy instead
   of relearning it.
 
-After the PPO stage the actor is refined by exact gradients (:func:`refine_policy`): the
+After the PPO stage the actor is refined by exact gradients (the run's ``policy_refine`` stage,
+:func:`tentacle_codesign.robust.refine_policy`, on a batch of 32): the
 deterministic rollout through the identified model is differentiable in the policy's
 weights, so Adam descends the mean squared final distance over a batch of rollouts (the
 start state on the identified build, plus builds and starts drawn from the noise above).
@@ -38,8 +39,6 @@ import yaml
 
 from tentacle_model import TendonDesign
 
-from .design_space import design_tensors
-from .env import build_errors, built, rollout
 from .export import export_run
 from .training import Run, RunConfig
 
@@ -73,47 +72,6 @@ def _warm_start_actor(agent, policy_pt: Path) -> None:
         agent.obs_count.fill_(1e6)  # the exported statistics weigh as a million samples
 
 
-def refine_policy(agent, design: TendonDesign, task, steps: int = 200, batch: int = 32, lr: float = 1e-3,
-                  seed: int = 0, log=print) -> dict:
-    """Adam on the actor's weights along the exact gradient of the mean squared final distance.
-
-    Rollout 0 starts at θ_A = 0 on ``design`` itself; rollouts 1..batch-1 play on builds with
-    ``task``'s build noise from starts with its ``init_winch_noise``. Keeps the weights of the
-    lowest batch loss (the batch is the training data; nothing is selected on an evaluation).
-    Returns {"rms_before_m", "rms_after_m", "steps"}.
-    """
-    g = torch.Generator().manual_seed(int(seed))
-    base = design_tensors(design)
-    errors = build_errors(task.build_tolerances, base, batch, g)
-    for f in errors:
-        errors[f][0] = 0.0
-    designs = built(base, errors)
-    goals = torch.tensor(task.goal, dtype=torch.float64).expand(batch, 2)
-    init = task.init_winch_noise * (2 * torch.rand(batch, design.num_winches, generator=g, dtype=torch.float64) - 1)
-    init[0] = 0.0
-    init = torch.maximum(init, torch.zeros_like(init))  # the start state is wound in, never out
-    params = list(agent.actor_mean.parameters())
-    optimizer = torch.optim.Adam(params, lr=lr)
-    best, best_state, first = float("inf"), None, None
-    for k in range(int(steps) + 1):
-        out = rollout(designs, task, lambda o: agent(o).double(), goals, init)
-        loss = ((out["end_effector"][-1] - goals) ** 2).sum(-1).mean()  # m², not the sqrt: finite at 0
-        rms = float(loss.detach().sqrt())
-        first = rms if first is None else first
-        if rms < best:
-            best, best_state = rms, {n: v.detach().clone() for n, v in agent.actor_mean.state_dict().items()}
-        if k == steps:
-            break
-        optimizer.zero_grad()
-        (loss * 1e6).backward()  # mm²: Adam is scale free, but this keeps the grads readable in logs
-        optimizer.step()
-        if k % max(1, steps // 5) == 0:
-            log(f"refine: step {k}/{steps}, rms final distance {rms * 1e3:.3f} mm")
-    agent.actor_mean.load_state_dict(best_state)
-    log(f"refine: rms final distance over the batch {first * 1e3:.3f} -> {best * 1e3:.3f} mm")
-    return {"rms_before_m": first, "rms_after_m": best, "steps": int(steps)}
-
-
 def finetune(policy_dir: str | Path, identified_yaml: str | Path, run_dir: str | Path, name: str,
              root: str | Path, budget_steps: int = 300_000, uncertainty_scale: float = 3.0,
              seed: int | None = None, init_winch_noise: float | None = None, refine_steps: int = 200,
@@ -132,7 +90,8 @@ def finetune(policy_dir: str | Path, identified_yaml: str | Path, run_dir: str |
     if init_winch_noise is not None:
         task["init_winch_noise"] = float(init_winch_noise)
     config.update({"method": "fixed", "design": str(identified_yaml), "task": task, "budget_steps": int(budget_steps),
-                   "stages": {}, "ppo": {**config["ppo"], **FINETUNE_PPO}})
+                   "stages": {"policy_refine_steps": int(refine_steps), "policy_refine_batch": 32},
+                   "ppo": {**config["ppo"], **FINETUNE_PPO}})
     if seed is not None:
         config["seed"] = int(seed)
     config["threads"] = int(threads)
@@ -140,10 +99,6 @@ def finetune(policy_dir: str | Path, identified_yaml: str | Path, run_dir: str |
     _warm_start_actor(run.ppo.agent, policy_dir / "policy.pt")
     log(f"finetune: {meta['name']} on {identified_yaml}, build noise "
         + ", ".join(f"{k} ±{1e3 * task[k]:.4f} mm" for k in ("radius_error", "length_error", "pre_elongation_error")))
-    run.train()
-    if refine_steps > 0:
-        run.stages["policy_refine"] = refine_policy(run.ppo.agent, run.base, run.cfg.task, refine_steps,
-                                                    seed=run.cfg.seed, log=log)
-        run.finish()  # the refined actor is the policy that is saved, evaluated and exported
+    run.train()   # the policy_refine stage runs before the export: the refined actor is what is exported
     paths = export_run(run_dir, name, root=root, force=False)
     return {**paths, "metrics": json.loads((Path(run_dir) / "metrics.json").read_text())}

@@ -32,6 +32,7 @@ from .direct import DirectConfig, DirectDesign, StagesConfig, refine_design, sta
 from .env import ReachConfig, TentacleReachEnv, build_errors, built, paper_goal_to_base, rollout
 from .morph import Morph, MorphConfig
 from .ppo import PPO, Agent, PPOConfig
+from .robust import refine_policy
 from .config_fields import check_fields
 
 METHODS = ("fixed", "direct", "morph")
@@ -72,7 +73,11 @@ class RunConfig:
             setattr(self, name, int(getattr(self, name)))
         self.free = tuple(self.free)
         if self.method == "fixed" and self.stages.active:
-            raise ValueError("stages: the static search and the refinement move the design; method 'fixed' keeps it")
+            raise ValueError("stages: the static search and the refinements of the design move it; method 'fixed' "
+                             "keeps it (policy_refine_steps with policy_refine_design_lr 0 is allowed)")
+        if self.stages.warm_start_builds > 0 and not any(v > 0 for v in self.task.build_tolerances.values()):
+            raise ValueError("stages.warm_start_builds: builds need fabrication tolerances (task.radius_error, "
+                             "length_error or pre_elongation_error > 0)")
 
     def to_dict(self) -> dict:
         return {"method": self.method, "design": str(self.design), "task": self.task.to_dict(),
@@ -339,6 +344,8 @@ class Run:
             raise
         if self.cfg.stages.refine_steps > 0 and "refine" not in self.stages:
             self._refine()
+        if self.cfg.stages.policy_refine_steps > 0 and "policy_refine" not in self.stages:
+            self._refine_policy()
         self.save_checkpoint()
         self.finish()
         return "done"
@@ -360,7 +367,8 @@ class Run:
             goal = np.concatenate([np.array([task.goal_center]), rim])
         t0 = time.perf_counter()
         u, info = static_search(self.space, goal, self.cfg.stages.warm_start,
-                                self.cfg.stages.warm_start_iters, seed=self.cfg.seed)
+                                self.cfg.stages.warm_start_iters, seed=self.cfg.seed,
+                                builds=self.cfg.stages.warm_start_builds, tolerances=task.build_tolerances)
         self._set_design_u(u)
         seconds = time.perf_counter() - t0
         self.elapsed += seconds
@@ -385,6 +393,23 @@ class Run:
         self.stages["refine"] = {**result, "seconds": seconds}
         self.log(f"design refined on the final distance: {result['rms_final_distance_before_m'] * 1e3:.3f} mm -> "
                  f"{result['rms_final_distance_after_m'] * 1e3:.3f} mm (rms over {c.stages.refine_batch} rollouts)")
+
+    def _refine_policy(self) -> None:
+        """The exact refinement of the policy over builds and the rig's sensing (tentacle_codesign.robust)."""
+        t0 = time.perf_counter()
+        c, s = self.cfg, self.cfg.stages
+        joint = s.policy_refine_design_lr > 0
+        u0 = None
+        if joint:
+            u0 = self.direct.u if self.direct is not None else self.space.encode(self.design())
+        result = refine_policy(self.policy(), self.design(), c.task, s.policy_refine_steps, s.policy_refine_batch,
+                               s.policy_refine_lr, seed=c.seed, space=self.space if joint else None, u=u0,
+                               design_lr=s.policy_refine_design_lr, log=self.log)
+        if joint:
+            self._set_design_u(result.pop("u"))
+        seconds = time.perf_counter() - t0
+        self.elapsed += seconds
+        self.stages["policy_refine"] = {**result, "seconds": seconds}
 
     def finish(self) -> dict:
         """Export the design and policy, evaluate on the true model, write metrics and summary."""

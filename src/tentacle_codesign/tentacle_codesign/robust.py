@@ -1,0 +1,157 @@
+"""Policies for the robot that gets built: exact-gradient refinement over builds and the rig's
+sensing, and the evaluation over many builds.
+
+A policy trained on one exact design learns where that design's tip goes, not how to correct
+an error it observes. Two things make it correct what it observes:
+
+* training episodes on builds (``task.radius_error``, ``length_error``, ``pre_elongation_error``:
+  every R^F, L, l_pre off by a uniform error, hidden from the observation) sensed as the rig
+  senses them (``joint_noise``, ``tip_noise``, ``winch_noise``, ``obs_lag``, ``servo_error``;
+  :class:`~tentacle_codesign.env.ReachConfig`), one equilibrium per step as the policy node's
+  settle rule steps;
+* :func:`refine_policy`: the deterministic rollout on the exact model is differentiable in the
+  policy's weights (and the design), so Adam descends the mean squared final distance over a
+  batch of such builds, starts and goals. PPO plateaus at the millimetre its exploration
+  noise allows; this is what the exact, differentiable model adds over the paper's proxy.
+
+:func:`build_evaluation` is the other side: the final distances of a policy on fresh builds
+(and fresh sensor noise), with the floor each build allows (:mod:`tentacle_codesign.floor`).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from tentacle_model import TendonDesign
+
+from .design_space import DesignSpace, design_tensors
+from .env import ReachConfig, TentacleReachEnv, build_errors, built, rollout
+from .floor import reach_floor
+
+
+def _batch(design: dict, task: ReachConfig, batch: int, seed: int) -> tuple[dict, torch.Tensor, torch.Tensor]:
+    """(build errors, goals (B, 2) m, starts (B, M) rad) of a refinement batch. Rollout 0 plays on
+    the design itself from θ_A = 0; the others on builds with the task's tolerances, from starts
+    within its ``init_winch_noise`` (wound in, never out: the rig's start state) and, for a goal
+    disk, goals drawn as the task draws them."""
+    g = torch.Generator().manual_seed(int(seed))
+    errors = build_errors(task.build_tolerances, design, batch, g)
+    for f in errors:
+        errors[f][0] = 0.0
+    m = design["flexion_radii"].shape[-2]
+    init = task.init_winch_noise * (2 * torch.rand(batch, m, generator=g, dtype=torch.float64) - 1)
+    init[0] = 0.0
+    init = torch.maximum(init, torch.zeros_like(init))
+    if task.multi_goal:
+        goals = TentacleReachEnv(design, task, num_envs=batch, seed=int(seed) + 7).initial_state()["goal"]
+    else:
+        goals = torch.tensor(task.goal, dtype=torch.float64).expand(batch, 2)
+    return errors, goals, init
+
+
+def refine_policy(agent, design: TendonDesign | dict, task: ReachConfig, steps: int = 200, batch: int = 32,
+                  lr: float = 1e-3, seed: int = 0, space: DesignSpace | None = None, u: torch.Tensor | None = None,
+                  design_lr: float = 0.0, log=print) -> dict:
+    """Adam on the actor's weights (and, with ``space``, ``u`` and ``design_lr`` > 0, on the design
+    u jointly) along the exact gradient of the mean squared final distance over ``batch``
+    rollouts (:func:`_batch`), sensed as the task senses when it is noisy.
+
+    The batch, its builds and its sensor noise are drawn once (the noise generator is re-seeded
+    every step), so the loss is one deterministic function of the weights and the weights of
+    the lowest loss are kept: the batch is the training data; nothing is selected on an
+    evaluation. Returns {"rms_before_m", "rms_after_m", "steps", "batch"} and, when the design
+    moved, ``u`` (the design of the kept weights).
+    """
+    if int(steps) < 0 or int(batch) < 1 or not lr > 0 or design_lr < 0:
+        raise ValueError(f"refine_policy: steps >= 0, batch >= 1, lr > 0, design_lr >= 0; got "
+                         f"{steps}, {batch}, {lr}, {design_lr}")
+    joint = design_lr > 0
+    if joint and (space is None or u is None):
+        raise ValueError("refine_policy: design_lr > 0 needs the design space and its u")
+    base = design_tensors(design) if isinstance(design, TendonDesign) else design
+    if joint:
+        base = space.tensors(u.detach())
+    errors, goals, init = _batch(base, task, int(batch), seed)
+    params = [{"params": list(agent.actor_mean.parameters()), "lr": lr}]
+    if joint:
+        u = u.detach().clone().double().requires_grad_(True)
+        params.append({"params": [u], "lr": design_lr})
+    optimizer = torch.optim.Adam(params)
+    noise = torch.Generator().manual_seed(int(seed) + 1)
+    best, best_state, best_u, first = float("inf"), None, None, None
+    for k in range(int(steps) + 1):
+        tensors = space.tensors(u) if joint else base
+        out = rollout(built(tensors, errors), task, lambda o: agent(o).double(), goals, init,
+                      generator=noise.manual_seed(int(seed) + 1) if task.noisy else None)
+        loss = ((out["end_effector"][-1] - goals) ** 2).sum(-1).mean()  # m², not the sqrt: finite at 0
+        rms = float(loss.detach().sqrt())
+        first = rms if first is None else first
+        if rms < best:
+            best, best_state = rms, {n: v.detach().clone() for n, v in agent.actor_mean.state_dict().items()}
+            best_u = u.detach().clone() if joint else None
+        if k == steps:
+            break
+        optimizer.zero_grad()
+        (loss * 1e6).backward()  # mm²: Adam is scale free, but this keeps the grads readable
+        optimizer.step()
+        if k % max(1, int(steps) // 5) == 0:
+            log(f"policy refinement: step {k}/{steps}, rms final distance {rms * 1e3:.3f} mm")
+    agent.actor_mean.load_state_dict(best_state)
+    log(f"policy refinement: rms final distance over the batch {first * 1e3:.3f} -> {best * 1e3:.3f} mm")
+    out = {"rms_before_m": first, "rms_after_m": best, "steps": int(steps), "batch": int(batch)}
+    if joint:
+        out["u"] = best_u
+    return out
+
+
+#: The fabrication tolerances the reports build with, m: a printer's ±0.1 mm on every pulley
+#: radius and link length, a slider's ±0.2 mm on every pre-elongation.
+AS_BUILT = {"flexion_radii": 1e-4, "link_lengths": 1e-4, "pre_elongation": 2e-4}
+#: The rig's sensing (bench/bench_vision.py's camera figures, the XM430 encoder, the settle rule).
+RIG_SENSING = {"joint_noise": 0.001, "tip_noise": 0.0002, "winch_noise": 0.0005, "servo_error": 0.01,
+               "obs_lag": 0.1}
+
+
+def distance_stats(d_mm: np.ndarray) -> dict:
+    """Median, 95th percentile, mean, max (mm) and the fractions within 1 / 2 / 5 mm."""
+    d = np.asarray(d_mm, dtype=np.float64)
+    return {"median_mm": float(np.median(d)), "p95_mm": float(np.percentile(d, 95)), "mean_mm": float(d.mean()),
+            "max_mm": float(d.max()), **{f"within_{r}mm": float((d <= r).mean()) for r in (1, 2, 5)}}
+
+
+@torch.no_grad()
+def build_evaluation(agent, design: TendonDesign, task: ReachConfig, builds: int = 1000,
+                     tolerances: dict | None = None, sensing: dict | None = None, seed: int = 0,
+                     goals: torch.Tensor | None = None, floor: bool = True) -> dict:
+    """The deterministic policy on ``builds`` fresh builds of a design.
+
+    Args:
+        tolerances: field -> ± uniform fabrication error (m), default :data:`AS_BUILT`; zeros
+            give the exact design every time.
+        sensing: ReachConfig sensing fields (:data:`RIG_SENSING`) to roll out with, or None
+            (exact observations, the winch at its command).
+        goals: (builds, 2) m for a goal disk (default: drawn as the task draws them); a
+            fixed-goal task uses its goal.
+        floor: also compute each build's floor for its goal (:func:`reach_floor`).
+
+    Returns :func:`distance_stats` of the final distances plus ``floor`` (its stats) and the
+    raw ``final_mm`` / ``floor_mm`` lists.
+    """
+    tolerances = AS_BUILT if tolerances is None else tolerances
+    gen = torch.Generator().manual_seed(int(seed))
+    base = design_tensors(design)
+    tensors = built(base, build_errors(tolerances, base, builds, gen))
+    if goals is None:
+        goals = TentacleReachEnv(design, task, num_envs=builds, seed=int(seed) + 1).initial_state()["goal"]
+    start = torch.zeros(builds, design.num_winches, dtype=torch.float64)   # the rig's start state
+    run_task = task if sensing is None else ReachConfig(**{**task.to_dict(), **sensing})
+    noise = torch.Generator().manual_seed(int(seed) + 2) if sensing else None
+    d = rollout(tensors, run_task, lambda o: agent(o).double(), goals, start, generator=noise)["final_distance"]
+    d_mm = d.numpy() * 1e3
+    out = {"builds": int(builds), "tolerances_m": dict(tolerances), "sensing": sensing, **distance_stats(d_mm),
+           "final_mm": d_mm.tolist()}
+    if floor:
+        f_mm = reach_floor(tensors, goals)["distance_m"].numpy() * 1e3
+        out["floor"] = distance_stats(f_mm)
+        out["floor_mm"] = f_mm.tolist()
+    return out
