@@ -4,7 +4,7 @@
                             [--goal X Y | --paper-goal A B] [--budget STEPS] [--seed S]
                             [--num-envs E] [--design YAML] [--checkpoint-every K]
                             [--resume] [--stop-after N] [--threads T]
-    tentacle-codesign evaluate --design YAML --policy POLICY.pt [--episodes N] [--seed S]
+    tentacle-codesign evaluate --design YAML --policy POLICY.pt [--episodes N] [--seed S] [--builds N]
                                [--out DIR] [--json]
     tentacle-codesign export RUN_DIR --name NAME [--pitch MM_PER_TURN] [--root DIR] [--force]
     tentacle-codesign reproduce DIR [--run NAME]
@@ -44,6 +44,7 @@ import torch
 from tentacle_model import DesignError, TendonDesign
 
 from .env import paper_goal_to_base
+from .robust import as_built
 from .training import METHODS, Run, RunConfig, evaluate, load_config, load_policy
 
 PROG = "tentacle-codesign"
@@ -79,6 +80,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=12345)
     p.add_argument("--out", type=Path, help="also write evaluation.json and evaluation.md here")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.add_argument("--builds", type=int, default=0, metavar="N",
+                   help="also on N fresh builds (±0.1 mm R^F and L, ±0.2 mm l_pre), without and with the rig's "
+                        "sensing, beside each build's floor (a fixed-goal policy)")
 
     p = sub.add_parser("export", help="design file, TorchScript policy + metadata and fabrication sheet of a run")
     p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a finished run directory")
@@ -167,6 +171,12 @@ def _evaluate(args) -> int:
                          f"which does not match the policy's observation/action sizes")
     result = evaluate(agent, design, task, args.episodes, seed=args.seed)
     result["same_design_as_training"] = data.get("design_digest") == design.digest()
+    if args.builds < 0:
+        raise ValueError(f"--builds: must be >= 0, got {args.builds}")
+    if args.builds and task.multi_goal:
+        raise ValueError("--builds: needs a fixed-goal policy (a goal disk is evaluated by training's disk_evaluation)")
+    if args.builds:
+        result["as_built"] = as_built(agent, design, task, args.builds, seed=args.seed)
     summary = {k: v for k, v in result.items() if k not in ("final_distance_m", "goals_m", "tip_path_m")}
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
@@ -186,6 +196,11 @@ def _evaluate(args) -> int:
               f"median {result['median_final_distance_mm']:.2f} mm, max {result['max_final_distance_mm']:.2f} mm, "
               f"within {task.bonus_radius * 1e3:g} mm: {result['success_rate']:.0%}"
               + ("" if result["same_design_as_training"] else " (not the design it was trained on)"))
+        for key, label in (("built", "as built"), ("sensed", "as built, rig sensing"), ("floor", "build floor")):
+            if "as_built" in result:
+                r = result["as_built"][key]
+                print(f"{label} ({args.builds} builds): median {r['median_mm']:.2f} mm, p95 {r['p95_mm']:.2f} mm, "
+                      f"max {r['max_mm']:.2f} mm, within 2 mm: {r['within_2mm']:.0%}")
     return 0
 
 

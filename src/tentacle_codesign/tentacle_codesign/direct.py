@@ -37,6 +37,7 @@ import torch
 from .design_space import DesignSpace
 from .env import ReachConfig, build_errors, built, rollout, settle
 from .config_fields import check_fields
+from .method import Method
 
 
 @dataclasses.dataclass
@@ -283,3 +284,41 @@ def static_search(space: DesignSpace, goal, samples: int, iters: int, seed: int 
     return u[pick].detach().clone(), {"distance_m": float(d[pick]), "winch_angles": (wa[0] if single else wa).tolist(),
                                       "reached": int(ok.sum()), "candidates": int(u.shape[0]),
                                       "tolerance_m": float(tolerance), "builds": int(builds)}
+
+
+class DirectMethod(Method):
+    """Method (b) for :class:`~tentacle_codesign.training.Run`: PPO on the current design φ(u),
+    and every ``direct.ppo_updates`` updates one exact-gradient step on u (:class:`DirectDesign`)."""
+
+    name = "direct"
+
+    def __init__(self, config, space: DesignSpace, base, ppo_config):
+        super().__init__(config, space, base, ppo_config)
+        self.direct = DirectDesign(space, config.task, config.direct)
+
+    def bind(self, ppo) -> None:
+        self.env.set_design(self.direct.tensors())   # after PPO's reset: its first states are the base design's
+
+    def after_update(self, iteration: int, agent) -> dict:
+        if iteration % self.cfg.direct.ppo_updates:
+            return {}
+        stats = self.direct.step(agent, self.env)
+        self.env.set_design(self.direct.tensors())
+        return stats
+
+    def design(self):
+        return self.space.decode(self.direct.u)
+
+    def design_u(self) -> torch.Tensor:
+        return self.direct.u
+
+    def set_design_u(self, u: torch.Tensor) -> None:
+        self.direct.reset(u)
+        self.env.set_design(self.direct.tensors())
+
+    def state_dict(self) -> dict:
+        return self.direct.state_dict()
+
+    def load_state_dict(self, data: dict) -> None:
+        self.direct.load_state_dict(data)
+        self.env.set_design(self.direct.tensors())

@@ -27,7 +27,7 @@ from tentacle_model import TendonDesign, forward_kinematics, solve
 from .design_space import design_tensors
 from .env import TentacleReachEnv, paper_goal_to_base, rollout
 from .sweep import Job, run_sweep
-from .robust import RIG_SENSING, build_evaluation
+from .robust import as_built
 from .training import METHODS, Run, RunConfig, load_config, load_policy, same_config
 
 E2_KEYS = {"experiment", "method", "design", "seed", "num_envs", "checkpoint_every", "task", "ppo", "direct", "stages",
@@ -60,6 +60,8 @@ def _check_e2(cfg: dict) -> dict:
         raise ValueError("stage1.free: the pre-elongations belong to stage 2 (leave them out of stage 1)")
     return cfg
 
+
+BUILDS = 1000   # builds per as-built evaluation in the E1 and E2 reports
 
 RUN_KEYS = ("design", "free", "seed", "num_envs", "budget_steps", "checkpoint_every", "task", "ppo", "direct",
             "morph", "stages", "bounds", "threads")
@@ -191,7 +193,9 @@ def run_e2(config_path: str | Path, run_dir: str | Path, method: str | None = No
     stages = []
     for name, key, m in (("stage 1", "stage1", m1), ("stage 2", "stage2", m2)):
         ev = m["evaluation"]
-        stages.append({"stage": key, "paper_goal": list(cfg[key]["paper_goal"]),
+        agent, task, _ = load_policy(run_dir / key / "policy.pt")
+        built = as_built(agent, TendonDesign.from_yaml(run_dir / key / "design.yaml"), task, BUILDS, seed=int(key[-1]))
+        stages.append({"as_built": built, "stage": key, "paper_goal": list(cfg[key]["paper_goal"]),
                        "goal_base_frame_m": list(paper_goal_to_base(*cfg[key]["paper_goal"])),
                        "free": list(cfg[key]["free"]), "env_steps": m["env_steps"], "train_seconds": m["train_seconds"],
                        "final_distance_mm": ev["mean_final_distance_mm"], "success": ev["success_rate"] > 0,
@@ -217,7 +221,9 @@ def _e2_markdown(results: dict, cfg: dict, d0, d1, d2) -> str:
         f"| {s['stage'][-1]} | ({s['paper_goal'][0]:g}, {s['paper_goal'][1]:g}) | "
         f"({s['goal_base_frame_m'][0]:g}, {s['goal_base_frame_m'][1]:g}) | {', '.join(s['free'])} | "
         f"{s['env_steps']:,} | {s['train_seconds']:.0f} s | **{s['final_distance_mm']:.2f} mm** | "
-        f"{s['paper_final_distance_mm']} mm |" for s in results["stages"])
+        f"{s['paper_final_distance_mm']} mm | {_cell('built', s['as_built']['built'])} | "
+        f"{_cell('built', s['as_built']['sensed'])} | {_cell('built', s['as_built']['floor'])} |"
+        for s in results["stages"])
     design_rows = "\n".join(
         f"| {label} | {_mm(d.flexion_radii[0])} / {_mm(d.flexion_radii[1])} | {_mm(d.link_lengths)} | "
         f"{_mm(d.pre_elongation)} |" for label, d in (("initial", d0), ("after stage 1", d1), ("after stage 2", d2)))
@@ -230,9 +236,14 @@ parameters that need re-fabrication and a policy for the first goal; stage 2 kee
 only the pre-elongations and a new policy for the second goal. Distances: the deterministic
 policy on the exact model of the stage's design (`stageK/design.yaml`), never a proxy.
 
-| stage | goal, paper (a, b) m | goal, base frame (x, y) m | free | env steps | training | final distance | paper (simulation) |
-|---|---|---|---|---:|---:|---:|---:|
+| stage | goal, paper (a, b) m | goal, base frame (x, y) m | free | env steps | training | final distance | paper (simulation) | as built, median / p95 mm | as built + rig sensing | build floor |
+|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|
 {rows}
+
+*As built*: the stage's policy on {BUILDS} fresh builds of its design (every pulley radius and link
+length within ±0.1 mm, every pre-elongation within ±0.2 mm, uniform); *+ rig sensing*: sensed as
+the rig senses (`robust.RIG_SENSING`); *build floor*: the closest each build's exact model gets
+to the goal over the whole winch range (`floor.reach_floor`).
 
 ## Designs (mm)
 
@@ -309,7 +320,7 @@ def run_e1(config_path: str | Path, run_dir: str | Path, jobs: int = 1, log=prin
                 row[f"{m}_before_refine"] = refine["rms_final_distance_before_m"] * 1e3
             agent, task, _ = load_policy(run_dir / f"goal{k}_{m}" / "policy.pt")
             design = TendonDesign.from_yaml(run_dir / f"goal{k}_{m}" / "design.yaml")
-            row.update({f"{m}_{key}": value for key, value in as_built_columns(agent, design, task, seed=k).items()})
+            row.update({f"{m}_{key}": value for key, value in as_built(agent, design, task, BUILDS, seed=k).items()})
         table.append(row)
     summary = {m: {"mean_final_distance_mm": float(np.mean([r[m] for r in table])),
                    "median_final_distance_mm": float(np.median([r[m] for r in table])),
@@ -366,18 +377,6 @@ def run_e1(config_path: str | Path, run_dir: str | Path, jobs: int = 1, log=prin
         f"\n\n{head}\n{sep}\n{rows}\n\n{lines}\n\n![E1](e1.png)\n")
     log(f"wrote {run_dir / 'report.md'}")
     return results
-
-
-BUILDS = 1000   # builds per as-built evaluation in the E1 report
-
-
-def as_built_columns(agent, design: TendonDesign, task, seed: int) -> dict:
-    """{"built", "sensed", "floor"}: :func:`robust.build_evaluation` stats of a policy on
-    :data:`BUILDS` fresh builds, without and with the rig's sensing, and the builds' floors."""
-    built = build_evaluation(agent, design, task, builds=BUILDS, seed=seed)
-    sensed = build_evaluation(agent, design, task, builds=BUILDS, seed=seed, sensing=RIG_SENSING, floor=False)
-    strip = lambda r: {k: v for k, v in r.items() if k not in ("final_mm", "floor_mm", "floor")}  # noqa: E731
-    return {"built": strip(built), "sensed": strip(sensed), "floor": built["floor"]}
 
 
 def _cell(fmt: str, value) -> str:

@@ -221,6 +221,33 @@ or better, or close the loop on the camera.
 """
 
 
+def training_distributions(task, metrics: dict) -> dict:
+    """What the policy was trained on, beyond its goal: the builds (fabrication errors hidden from
+    the observation), the sensing and actuation, the start states and the exact-gradient stages
+    (tentacle_codesign.robust). All zero: trained on the exact design, sensed exactly."""
+    stages = metrics.get("stages") or {}
+    refine = stages.get("policy_refine")
+    return {
+        "builds": {"radius_error_m": task.radius_error, "length_error_m": task.length_error,
+                   "pre_elongation_error_m": task.pre_elongation_error,
+                   "rule": "per episode every R^F_ij, L_j, l_pre_j off by a uniform error within ± these "
+                           "(l_pre clipped at 0), hidden from the observation"},
+        "sensing": {"joint_noise_rad": task.joint_noise, "tip_noise_m": task.tip_noise,
+                    "winch_noise_rad": task.winch_noise, "servo_error_rad": task.servo_error,
+                    "obs_lag": task.obs_lag,
+                    "rule": "observed θ_J, θ_A, x_ee = true + Gaussian noise of these stds, θ_J and x_ee lagging "
+                            "by a uniform fraction in [0, obs_lag] of the step's motion; each winch ends uniform "
+                            "within ±servo_error of its command"},
+        "start": {"init_winch_noise_rad": task.init_winch_noise},
+        "stepping": "one quasi-static equilibrium per action (the policy node's settle rule)",
+        "static_search_builds": (metrics.get("config") or {}).get("stages", {}).get("warm_start_builds", 0),
+        "policy_refinement": None if refine is None else {
+            "steps": refine.get("steps"), "batch": refine.get("batch"),
+            "rms_final_distance_before_m": refine.get("rms_before_m"),
+            "rms_final_distance_after_m": refine.get("rms_after_m")},
+    }
+
+
 def export_run(run_dir: str | Path, name: str, root: str | Path = ".", pitch_mm: float | None = None,
                force: bool = False) -> dict:
     """Write the design, TorchScript policy + metadata and fabrication sheet of a finished run.
@@ -294,6 +321,7 @@ def export_run(run_dir: str | Path, name: str, root: str | Path = ".", pitch_mm:
                      "source_run": str(run_dir)},
         "evaluation_true_model": {k: v for k, v in metrics["evaluation"].items()
                                   if k not in ("final_distance_m", "goals_m", "tip_path_m")},
+        "training_distributions": training_distributions(task, metrics),
         "hidden": data["hidden"], "torch_version": torch.__version__,
     }
     contract = rig_contract(design, task, evaluation_goals(design, task, int(metrics["config"].get(

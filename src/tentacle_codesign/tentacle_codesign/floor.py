@@ -63,7 +63,7 @@ def _polish(design, goals, index, wa0, lo, hi, iters: int, lr: float = 0.01):
 
 
 @torch.no_grad()
-def reach_floor(design: dict, goals: torch.Tensor, grid: int = 33, starts: int = 4, levels: int = 10,
+def reach_floor(design: dict, goals: torch.Tensor, grid: int = 65, starts: int = 8, levels: int = 10,
                 polish: int = 200, chunk: int = 64) -> dict:
     """The floor of each (design, goal) pair.
 
@@ -74,7 +74,7 @@ def reach_floor(design: dict, goals: torch.Tensor, grid: int = 33, starts: int =
         grid: points per winch of the first grid over the winch limits (grid^M commands), >= 2.
         starts: best points of each level searched around at the next, >= 1.
         levels: refinements after the first grid (each a 9-point-per-winch grid over ±2 of
-            the last spacing, spacing / 4), >= 0: 10 levels take a 0.4 rad spacing to 4e-7 rad.
+            the last spacing, spacing / 4), >= 0: 10 levels take the first 0.2 rad spacing to 2e-7 rad.
         polish: Adam iterations from each of the ``starts`` best points at the end, >= 0 (a
             narrow curved valley along a fold of the workspace is where the grids stall).
         chunk: goals solved at once (memory: chunk · grid^M solves).

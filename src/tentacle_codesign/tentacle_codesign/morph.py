@@ -67,6 +67,7 @@ from .design_space import DesignSpace
 from .env import ReachConfig, TentacleReachEnv, command, rollout
 from .ppo import Agent, PPOConfig
 from .config_fields import check_fields
+from .method import Method
 
 
 @dataclasses.dataclass
@@ -427,5 +428,45 @@ class Morph:
         self.env.set_design(self.design_tensors())
 
 
-__all__ = ["MorphConfig", "Morph", "MorphAgent", "Proxy", "ProxyReachEnv", "extract_design", "fit_proxy",
+class MorphMethod(Method):
+    """MORPH for :class:`~tentacle_codesign.training.Run`: PPO trains the policy-plus-proxy agent in
+    the proxy's loop with the hardware constraint as an extra loss; every ``morph.extract_every``
+    updates the explicit design x̂ is extracted (CMA-ES) and the true model checked."""
+
+    name = "morph"
+
+    def __init__(self, config, space: DesignSpace, base, ppo_config):
+        self.cfg, self.space, self.base = config, space, base
+        self.morph = Morph(space, config.task, config.morph, ppo_config, config.num_envs, config.seed)
+        self.env, self.agent, self.aux_loss = self.morph.env, self.morph.agent, self.morph.constraint_loss
+
+    def start(self) -> str:
+        return (f"proxy pre-trained on the start design: mean squared error {self.morph.pretrain():.2e} "
+                "(scaled units)")
+
+    def before_rollout(self) -> None:
+        self.env.begin_rollout()
+
+    def after_update(self, iteration: int, agent) -> dict:
+        if iteration % self.cfg.morph.extract_every:
+            return {}
+        return {**self.morph.extract(iteration), **self.morph.true_rollout()}
+
+    def design(self):
+        return self.morph.design()
+
+    def policy(self, agent):
+        return agent.policy
+
+    def set_design_u(self, u: torch.Tensor) -> None:
+        self.morph.restart_from(torch.sigmoid(u).numpy())
+
+    def state_dict(self) -> dict:
+        return self.morph.state_dict()
+
+    def load_state_dict(self, data: dict) -> None:
+        self.morph.load_state_dict(data)
+
+
+__all__ = ["MorphConfig", "Morph", "MorphMethod", "MorphAgent", "Proxy", "ProxyReachEnv", "extract_design", "fit_proxy",
            "hardware_map"]

@@ -134,8 +134,10 @@ def build_evaluation(agent, design: TendonDesign, task: ReachConfig, builds: int
             fixed-goal task uses its goal.
         floor: also compute each build's floor for its goal (:func:`reach_floor`).
 
-    Returns :func:`distance_stats` of the final distances plus ``floor`` (its stats) and the
-    raw ``final_mm`` / ``floor_mm`` lists.
+    Returns :func:`distance_stats` of the final distances plus ``floor`` (its stats, and
+    ``search_missed``: the fraction of builds where the policy itself ended nearer than the
+    floor search found, whose floor is then the policy's distance) and the raw ``final_mm`` /
+    ``floor_mm`` lists.
     """
     tolerances = AS_BUILT if tolerances is None else tolerances
     gen = torch.Generator().manual_seed(int(seed))
@@ -152,6 +154,67 @@ def build_evaluation(agent, design: TendonDesign, task: ReachConfig, builds: int
            "final_mm": d_mm.tolist()}
     if floor:
         f_mm = reach_floor(tensors, goals)["distance_m"].numpy() * 1e3
-        out["floor"] = distance_stats(f_mm)
+        # where the policy ended is a command of the same build: a floor above it is a miss of the search
+        missed = f_mm > d_mm
+        f_mm = np.minimum(f_mm, d_mm)
+        out["floor"] = {**distance_stats(f_mm), "search_missed": float(missed.mean())}
         out["floor_mm"] = f_mm.tolist()
     return out
+
+
+def as_built(agent, design: TendonDesign, task: ReachConfig, builds: int = 1000, seed: int = 0) -> dict:
+    """{"built", "sensed", "floor"}: :func:`build_evaluation` stats of a policy on ``builds`` fresh
+    builds (:data:`AS_BUILT`), sensed exactly and as the rig senses (:data:`RIG_SENSING`), and the
+    builds' floors (the raw lists left out)."""
+    b = build_evaluation(agent, design, task, builds=builds, seed=seed)
+    s = build_evaluation(agent, design, task, builds=builds, seed=seed, sensing=RIG_SENSING, floor=False)
+    strip = lambda r: {k: v for k, v in r.items() if k not in ("final_mm", "floor_mm", "floor")}  # noqa: E731
+    return {"built": strip(b), "sensed": strip(s), "floor": b["floor"]}
+
+
+def disk_points(center, radius: float) -> np.ndarray:
+    """(25, 2) m: a goal disk's centre, 8 points at half its radius and 16 on its rim, the goals
+    one shared design must reach (the static search of a multi-goal task)."""
+    pts = [np.asarray(center, dtype=np.float64)]
+    for r, n, turn in ((0.5, 8, np.pi / 8), (1.0, 16, 0.0)):
+        phi = np.linspace(0, 2 * np.pi, n, endpoint=False) + turn
+        pts += list(np.asarray(center) + r * radius * np.stack([np.cos(phi), np.sin(phi)], -1))
+    return np.array(pts)
+
+
+@torch.no_grad()
+def disk_evaluation(agent, design: TendonDesign, task: ReachConfig, seed: int = 0, protocol_goals: int = 20,
+                    executions: int = 10, fresh_goals: int = 1000) -> dict:
+    """A multi-goal policy on goals it never saw, beside the floor its design allows there.
+
+    * ``paper_protocol``: the paper's ``protocol_goals`` goals × ``executions`` executions: each
+      execution on the exact design sensed as the rig senses (:data:`RIG_SENSING`, fresh
+      noise per execution), so repeats differ as on hardware; per-goal mean over executions
+      and the stats over goals, with each goal's floor;
+    * ``fresh_goals``: ``fresh_goals`` goals uniform (by area) in the disk, exact sensing, and
+      with the rig's sensing, with each goal's floor (:func:`reach_floor`).
+
+    Goals are drawn from generators seeded apart from training's (``seed`` + 1000, + 2000).
+    """
+    if not task.multi_goal:
+        raise ValueError("disk_evaluation: needs a goal disk (task.goal_center)")
+    zero = {k: 0.0 for k in AS_BUILT}
+    draw = lambda n, s: TentacleReachEnv(design, task, num_envs=n, seed=s).initial_state()["goal"]  # noqa: E731
+    goals = draw(protocol_goals, int(seed) + 1000)
+    runs = [build_evaluation(agent, design, task, builds=protocol_goals, tolerances=zero, sensing=RIG_SENSING,
+                             seed=int(seed) + 1000 + 7 * k, goals=goals, floor=False)["final_mm"]
+            for k in range(int(executions))]
+    per_goal = np.mean(runs, axis=0)
+    floors = reach_floor(design_tensors(design), goals)["distance_m"].numpy() * 1e3
+    protocol = {"goals": int(protocol_goals), "executions": int(executions), **distance_stats(per_goal),
+                "std_over_executions_mm": float(np.std(runs, axis=0).mean()), "floor": distance_stats(floors),
+                "per_goal": [{"goal_m": g, "mean_mm": float(d), "floor_mm": float(f)}
+                             for g, d, f in zip(goals.tolist(), per_goal, floors)]}
+    fresh = draw(fresh_goals, int(seed) + 2000)
+    exact = build_evaluation(agent, design, task, builds=fresh_goals, tolerances=zero, goals=fresh, seed=0)
+    sensed = build_evaluation(agent, design, task, builds=fresh_goals, tolerances=zero, goals=fresh,
+                              sensing=RIG_SENSING, seed=0, floor=False)
+    return {"paper_protocol": protocol,
+            "fresh_goals": {"goals": int(fresh_goals), **{k: exact[k] for k in distance_stats([0.0])},
+                            "floor": exact["floor"], "sensed": {k: sensed[k] for k in distance_stats([0.0])},
+                            "policy_loss_median_mm": float(np.median(np.subtract(exact["final_mm"], exact["floor_mm"])))}}

@@ -28,14 +28,17 @@ import yaml
 from tentacle_model import TendonDesign
 
 from .design_space import DesignBounds, DesignSpace, design_tensors
-from .direct import DirectConfig, DirectDesign, StagesConfig, refine_design, static_search
+from .direct import DirectConfig, DirectMethod, StagesConfig, refine_design, static_search
 from .env import ReachConfig, TentacleReachEnv, build_errors, built, paper_goal_to_base, rollout
-from .morph import Morph, MorphConfig
+from .method import FixedDesign
+from .morph import MorphConfig, MorphMethod
 from .ppo import PPO, Agent, PPOConfig
-from .robust import refine_policy
+from .robust import build_evaluation, disk_evaluation, disk_points, refine_policy
 from .config_fields import check_fields
 
-METHODS = ("fixed", "direct", "morph")
+#: The training methods: name -> the class Run drives (tentacle_codesign.method's interface).
+METHOD_CLASSES = {"fixed": FixedDesign, "direct": DirectMethod, "morph": MorphMethod}
+METHODS = tuple(METHOD_CLASSES)
 
 #: PPO defaults for the reach (rewards are m², so scaled by 100: 0.1 m off is −1 per step).
 REACH_PPO = {"num_steps": 30, "num_minibatches": 16, "update_epochs": 5, "learning_rate": 1e-3,
@@ -63,6 +66,9 @@ class RunConfig:
     # torch CPU threads: part of the result (a float sum's order follows the thread split), so it
     # is fixed by the config, whatever the machine's core count or OMP_NUM_THREADS
     threads: int = 1
+    # a goal disk only: also evaluate on this many fresh goals and the paper's 20 goals × 10
+    # executions, each beside its floor (robust.disk_evaluation; about a minute per 1,000); 0: not
+    fresh_eval_goals: int = 0
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -71,6 +77,9 @@ class RunConfig:
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}: must be an integer >= 1, got {getattr(self, name)!r}")
             setattr(self, name, int(getattr(self, name)))
+        if int(self.fresh_eval_goals) < 0:
+            raise ValueError(f"fresh_eval_goals: must be an integer >= 0, got {self.fresh_eval_goals!r}")
+        self.fresh_eval_goals = int(self.fresh_eval_goals)
         self.free = tuple(self.free)
         if self.method == "fixed" and self.stages.active:
             raise ValueError("stages: the static search and the refinements of the design move it; method 'fixed' "
@@ -87,7 +96,7 @@ class RunConfig:
                 "free": list(self.free), "bounds": self.bounds.to_dict(), "seed": self.seed,
                 "budget_steps": self.budget_steps, "num_envs": self.num_envs,
                 "checkpoint_every": self.checkpoint_every, "eval_episodes": self.eval_episodes,
-                "threads": self.threads}
+                "threads": self.threads, "fresh_eval_goals": self.fresh_eval_goals}
 
     @classmethod
     def from_dict(cls, data: dict) -> "RunConfig":
@@ -194,27 +203,21 @@ def evaluate(agent: Agent, design: TendonDesign, task: ReachConfig, episodes: in
             "tip_path_m": out["end_effector"][:, 0].numpy().tolist()}
 
 
-@torch.no_grad()
 def tolerance_evaluation(agent: Agent, design: TendonDesign, task: ReachConfig, samples: int = 200,
                          radius_tol: float = 1e-4, length_tol: float = 1e-4, pre_elongation_tol: float = 2e-4,
                          seed: int = 0) -> dict:
     """Final distances of the deterministic policy on ``samples`` builds of a design, each
     R^F_ij and L_j off by uniform errors within ±``radius_tol`` / ±``length_tol`` (m) and each
-    l_pre_j within ±``pre_elongation_tol`` (m; clipped at 0, a band cannot push): how much of
-    a simulated precision survives fabrication. Task goal and start as :func:`evaluate`'s
-    first episode. Returns the distances' median, 95th percentile and max in mm."""
+    l_pre_j within ±``pre_elongation_tol`` (m; clipped at 0, a band cannot push), from θ_A = 0:
+    :func:`tentacle_codesign.robust.build_evaluation` without the floors, as the fabrication
+    sheet quotes it. Returns the distances' median, 95th percentile and max in mm."""
     if task.multi_goal:
         raise ValueError("tolerance_evaluation: needs a fixed task.goal")
-    gen = torch.Generator().manual_seed(int(seed))
-    base = design_tensors(design)
     tolerances = {"flexion_radii": radius_tol, "link_lengths": length_tol, "pre_elongation": pre_elongation_tol}
-    tensors = built(base, build_errors(tolerances, base, samples, gen))
-    goals = torch.tensor([task.goal], dtype=torch.float64).expand(samples, 2)
-    start = TentacleReachEnv(design, task, num_envs=1, seed=0).initial_state()["winch_angles"].expand(samples, -1)
-    d = rollout(tensors, task, lambda o: agent(o).double(), goals, start)["final_distance"].numpy() * 1e3
+    r = build_evaluation(agent, design, task, builds=samples, tolerances=tolerances, seed=seed, floor=False)
     return {"samples": int(samples), "radius_tol_m": radius_tol, "length_tol_m": length_tol,
-            "pre_elongation_tol_m": pre_elongation_tol, "median_mm": float(np.median(d)),
-            "p95_mm": float(np.percentile(d, 95)), "max_mm": float(d.max())}
+            "pre_elongation_tol_m": pre_elongation_tol, "median_mm": r["median_mm"], "p95_mm": r["p95_mm"],
+            "max_mm": r["max_mm"]}
 
 
 # -- the training loop
@@ -231,18 +234,11 @@ class Run:
         self.base = TendonDesign.from_yaml(c.design)
         self.space = DesignSpace(self.base, c.bounds, c.free)
         ppo_cfg = dataclasses.replace(c.ppo, seed=c.seed)
-        self.morph = Morph(self.space, c.task, c.morph, ppo_cfg, c.num_envs, c.seed) if c.method == "morph" else None
-        if self.morph is not None:
-            # the policy trains in the proxy's loop; the true model only gives targets and the rest state
-            self.env = self.morph.env
-            self.ppo = PPO(self.env, ppo_cfg, total_steps=c.budget_steps, agent=self.morph.agent,
-                           aux_loss=self.morph.constraint_loss)
-        else:
-            self.env = TentacleReachEnv(self.base, c.task, num_envs=c.num_envs, seed=c.seed)
-            self.ppo = PPO(self.env, ppo_cfg, total_steps=c.budget_steps)
-        self.direct = DirectDesign(self.space, c.task, c.direct) if c.method == "direct" else None
-        if self.direct is not None:
-            self.env.set_design(self.direct.tensors())
+        self.method = METHOD_CLASSES[c.method](c, self.space, self.base, ppo_cfg)
+        self.env = self.method.env
+        self.ppo = PPO(self.env, ppo_cfg, total_steps=c.budget_steps, agent=self.method.agent,
+                       aux_loss=self.method.aux_loss)
+        self.method.bind(self.ppo)
         self.history: list[dict] = []
         self.stages: dict = {}            # results of the static search and the refinement (StagesConfig)
         self.elapsed = 0.0
@@ -252,19 +248,17 @@ class Run:
         return self.dir / "checkpoint.pt"
 
     def design(self) -> TendonDesign:
-        if self.morph is not None:
-            return self.morph.design()
-        return self.base if self.direct is None else self.space.decode(self.direct.u)
+        return self.method.design()
 
     def policy(self) -> Agent:
         """The motor policy (observation -> action in [-1, 1]^M) that is saved and evaluated."""
-        return self.ppo.agent.policy if self.morph is not None else self.ppo.agent
+        return self.method.policy(self.ppo.agent)
 
     def save_checkpoint(self) -> None:
         data = {"config": self.cfg.to_dict(), "ppo": self.ppo.state_dict(), "history": self.history,
-                "stages": self.stages,
-                "direct": None if self.direct is None else self.direct.state_dict(), "elapsed": self.elapsed,
-                "morph": None if self.morph is None else self.morph.state_dict(),
+                "stages": self.stages, "elapsed": self.elapsed,
+                # the method's part under its name (older checkpoints have "direct" and "morph" alike)
+                "direct": None, "morph": None, self.cfg.method: self.method.state_dict(),
                 "python_rng": random.getstate(), "numpy_rng": np.random.get_state()}
         tmp = self.checkpoint_path.with_suffix(".tmp")
         torch.save(data, tmp)
@@ -277,11 +271,8 @@ class Run:
             raise ValueError(f"--resume: {self.checkpoint_path} was written with a different configuration "
                              f"(differs in {diff}); resume with the same options or use a new --run-dir")
         self.ppo.load_state_dict(data["ppo"])
-        if self.direct is not None:
-            self.direct.load_state_dict(data["direct"])
-            self.env.set_design(self.direct.tensors())
-        if self.morph is not None:
-            self.morph.load_state_dict(data["morph"])
+        if data.get(self.cfg.method) is not None:
+            self.method.load_state_dict(data[self.cfg.method])
         self.history, self.elapsed, self.stages = data["history"], data["elapsed"], data["stages"]
         random.setstate(data["python_rng"])
         np.random.set_state(data["numpy_rng"])
@@ -299,26 +290,21 @@ class Run:
         (self.dir / "config.json").write_text(json.dumps(self.cfg.to_dict(), indent=2))
         if self.cfg.stages.warm_start > 0 and not resume:
             self._warm_start()   # before MORPH's pre-training: the proxy starts on the searched design
-        if self.morph is not None and not resume:
+        if not resume:
             t0 = time.perf_counter()
-            err = self.morph.pretrain()
+            line = self.method.start()
             self.elapsed += time.perf_counter() - t0
-            self.log(f"proxy pre-trained on the start design: mean squared error {err:.2e} (scaled units)")
+            if line:
+                self.log(line)
         ppo, total = self.ppo, self.ppo.num_iterations
         every = max(1, total // 40)
         done_here = 0
         try:
             while ppo.iteration < total:
                 t0 = time.perf_counter()
-                if self.morph is not None:
-                    self.env.begin_rollout()
+                self.method.before_rollout()
                 stats = ppo.iterate()
-                if self.morph is not None and ppo.iteration % self.cfg.morph.extract_every == 0:
-                    stats.update(self.morph.extract(ppo.iteration))
-                    stats.update(self.morph.true_rollout())
-                if self.direct is not None and ppo.iteration % self.cfg.direct.ppo_updates == 0:
-                    stats.update(self.direct.step(ppo.agent, self.env))
-                    self.env.set_design(self.direct.tensors())
+                stats.update(self.method.after_update(ppo.iteration, ppo.agent))
                 self.elapsed += time.perf_counter() - t0
                 stats["elapsed_s"] = self.elapsed
                 self.history.append(stats)
@@ -350,26 +336,16 @@ class Run:
         self.finish()
         return "done"
 
-    def _set_design_u(self, u: torch.Tensor) -> None:
-        """Move the run's design to u (unconstrained coordinates of the design space)."""
-        if self.direct is not None:
-            self.direct.reset(u)
-            self.env.set_design(self.direct.tensors())
-        else:
-            self.morph.restart_from(torch.sigmoid(u).numpy())
-
     def _warm_start(self) -> None:
         task = self.cfg.task
         goal = task.goal
-        if goal is None:   # a goal disk: one design that reaches its centre and 8 points of its rim
-            phi = np.linspace(0, 2 * np.pi, 8, endpoint=False)
-            rim = np.stack([np.cos(phi), np.sin(phi)], -1) * task.goal_radius + task.goal_center
-            goal = np.concatenate([np.array([task.goal_center]), rim])
+        if goal is None:   # a goal disk: one design that reaches its centre, 8 inner and 16 rim points
+            goal = disk_points(task.goal_center, task.goal_radius)
         t0 = time.perf_counter()
         u, info = static_search(self.space, goal, self.cfg.stages.warm_start,
                                 self.cfg.stages.warm_start_iters, seed=self.cfg.seed,
                                 builds=self.cfg.stages.warm_start_builds, tolerances=task.build_tolerances)
-        self._set_design_u(u)
+        self.method.set_design_u(u)
         seconds = time.perf_counter() - t0
         self.elapsed += seconds
         self.stages["static_search"] = {**info, "seconds": seconds}
@@ -383,11 +359,11 @@ class Run:
         env = TentacleReachEnv(self.design(), c.task, num_envs=c.stages.refine_batch, seed=c.seed + 1)
         start = env.initial_state()
         policy = self.policy()
-        u0 = self.direct.u if self.direct is not None else self.space.encode(self.design())
+        u0 = self.method.design_u()
         u, result = refine_design(self.space, c.task, lambda o: policy(o).double(), u0, start["goal"],
                                   start["winch_angles"], c.stages.refine_steps, c.stages.refine_lr,
                                   env.build_errors_of(start))
-        self._set_design_u(u)
+        self.method.set_design_u(u)
         seconds = time.perf_counter() - t0
         self.elapsed += seconds
         self.stages["refine"] = {**result, "seconds": seconds}
@@ -399,14 +375,12 @@ class Run:
         t0 = time.perf_counter()
         c, s = self.cfg, self.cfg.stages
         joint = s.policy_refine_design_lr > 0
-        u0 = None
-        if joint:
-            u0 = self.direct.u if self.direct is not None else self.space.encode(self.design())
+        u0 = self.method.design_u() if joint else None
         result = refine_policy(self.policy(), self.design(), c.task, s.policy_refine_steps, s.policy_refine_batch,
                                s.policy_refine_lr, seed=c.seed, space=self.space if joint else None, u=u0,
                                design_lr=s.policy_refine_design_lr, log=self.log)
         if joint:
-            self._set_design_u(result.pop("u"))
+            self.method.set_design_u(result.pop("u"))
         seconds = time.perf_counter() - t0
         self.elapsed += seconds
         self.stages["policy_refine"] = {**result, "seconds": seconds}
@@ -428,8 +402,11 @@ class Run:
                    "design": design.to_dict(), "initial_design": self.base.to_dict(),
                    "evaluation": result, "last_evaluations": last_evaluations(self.history),
                    "stages": self.stages, "history": self.history}
-        if self.morph is not None:
-            metrics["extractions"] = self.morph.extractions
+        if self.cfg.method == "morph":
+            metrics["extractions"] = self.method.morph.extractions
+        if self.cfg.task.multi_goal and self.cfg.fresh_eval_goals > 0:   # goals never seen, beside their floors
+            metrics["disk_evaluation"] = disk_evaluation(self.policy(), design, self.cfg.task, seed=self.cfg.seed,
+                                                         fresh_goals=self.cfg.fresh_eval_goals)
         (self.dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
         self._plot()
         (self.dir / "summary.md").write_text(summary_markdown(metrics))
@@ -506,6 +483,7 @@ def summary_markdown(metrics: dict) -> str:
 |---:|---:|---:|---:|---:|
 | {ev['episodes']} | {ev['mean_final_distance_mm']:.2f} | {ev['median_final_distance_mm']:.2f} | {ev['max_final_distance_mm']:.2f} | {ev['success_rate']:.0%} |
 
+{_disk_lines(metrics.get("disk_evaluation"))}
 ## Design (m)
 
 | field | initial | final |
@@ -513,6 +491,32 @@ def summary_markdown(metrics: dict) -> str:
 {rows}
 
 ![learning curve](learning_curve.png)
+"""
+
+
+def _disk_lines(disk: dict | None) -> str:
+    """The summary's section on a multi-goal policy's unseen goals and their floors."""
+    if not disk:
+        return ""
+    p, f = disk["paper_protocol"], disk["fresh_goals"]
+    row = lambda name, r: (f"| {name} | {r['median_mm']:.2f} | {r['mean_mm']:.2f} | {r['p95_mm']:.2f} | "  # noqa: E731
+                           f"{r['within_2mm']:.0%} | {r['within_5mm']:.0%} |")
+    return f"""
+## Unseen goals, and the floor the design allows there
+
+The paper's protocol ({p['goals']} goals × {p['executions']} executions, each execution sensed as the rig
+senses; per-goal mean; spread between executions {p['std_over_executions_mm']:.2f} mm) and {f['goals']} fresh goals
+uniform in the disk. *Floor*: the closest the design's exact model gets to each goal over the whole
+winch range, what the design loses before any policy (median policy loss above it on the fresh
+goals: {f['policy_loss_median_mm']:.2f} mm). Targets: median ≤ 2 mm, mean ≤ 4 mm, ≥ 80 % within 5 mm.
+
+| goals | median, mm | mean, mm | p95, mm | within 2 mm | within 5 mm |
+|---|---:|---:|---:|---:|---:|
+{row("paper protocol: policy", p)}
+{row("paper protocol: floor", p["floor"])}
+{row("fresh goals: policy", f)}
+{row("fresh goals: policy, rig sensing", f["sensed"])}
+{row("fresh goals: floor", f["floor"])}
 """
 
 

@@ -106,3 +106,24 @@ def test_export_refuses_bad_input(finished_run, capsys):
     assert main(["export", str(tmp), "--name", "y", "--root", str(tmp)]) == 2
     assert "finished run" in capsys.readouterr().err
     assert main(args + ["--name", "again", "--force"]) == 0
+
+
+def test_a_morph_run_exports_an_artifact_the_policy_node_loads_with_its_training_distributions(tmp_path):
+    from tentacle_policy.artifact import PolicyArtifact
+
+    base = REPO / "config" / "designs" / "paper_initial.yaml"
+    cfg = RunConfig.from_dict({"method": "morph", "design": str(base), "seed": 0, "budget_steps": 320, "num_envs": 16,
+                               "task": {"paper_goal": [0.13, 0.3], "horizon": 10, "radius_error": 1e-4,
+                                        "joint_noise": 1e-3, "servo_error": 0.01},
+                               "morph": {"extract_every": 1, "pretrain_steps": 20},
+                               "ppo": {"num_steps": 10, "num_minibatches": 2, "update_epochs": 1, "hidden": [16, 16]}})
+    Run(cfg, tmp_path / "run", log=lambda s: None).train()
+    assert main(["export", str(tmp_path / "run"), "--name", "e1_goal1_morph", "--root", str(tmp_path)]) == 0
+    artifact = PolicyArtifact.load(tmp_path / "config" / "policies" / "e1_goal1_morph")   # the node's loader
+    meta = json.loads((tmp_path / "config" / "policies" / "e1_goal1_morph" / "policy.json").read_text())
+    assert meta["training"]["method"] == "morph"
+    dist = meta["training_distributions"]
+    assert dist["builds"]["radius_error_m"] == 1e-4 and dist["sensing"]["joint_noise_rad"] == 1e-3
+    assert dist["sensing"]["servo_error_rad"] == 0.01 and dist["policy_refinement"] is None
+    command = artifact.act(np.array([0.1, 0.1, 0.1, 0.5, 0.5, 0.3, 0.05]))   # the node's path to a motor
+    assert command.shape == (2,) and np.all(np.isfinite(command))

@@ -137,3 +137,76 @@ def test_build_evaluation_without_tolerances_is_the_exact_rollout(paper_design):
     assert out["floor"]["max_mm"] <= out["median_mm"] + 1e-9   # no policy beats the floor
     noisy = build_evaluation(agent, paper_design, task, builds=20, tolerances=zero, sensing=RIG_SENSING, floor=False)
     assert noisy["p95_mm"] > noisy["median_mm"] - 1e-12 and noisy["max_mm"] != noisy["median_mm"]
+
+
+def test_disk_evaluation_runs_the_paper_protocol_and_never_reports_a_policy_below_its_floor(paper_design):
+    from tentacle_codesign.robust import disk_evaluation
+
+    centre = tuple(_tip(paper_design, [1.3, 0.4]).tolist())
+    task = ReachConfig(goal_center=centre, goal_radius=0.01, horizon=6, max_step=0.5)
+    torch.manual_seed(2)
+    agent = Agent(9, 2, (16, 16))
+    out = disk_evaluation(agent, paper_design, task, seed=0, protocol_goals=4, executions=3, fresh_goals=24)
+    p, f = out["paper_protocol"], out["fresh_goals"]
+    axis = torch.linspace(-2 * np.pi, 2 * np.pi, 161, dtype=torch.float64)
+    dense = torch.stack(torch.meshgrid(axis, axis, indexing="ij"), -1).reshape(-1, 2)
+    assert p["goals"] == 4 and p["executions"] == 3 and len(p["per_goal"]) == 4 and f["goals"] == 24
+    for g in p["per_goal"]:
+        assert np.hypot(g["goal_m"][0] - centre[0], g["goal_m"][1] - centre[1]) <= 0.01 + 1e-12
+        # the floor is the minimum over the winch box: no command of a dense grid gets nearer
+        _, _, ee = settle(design_tensors(paper_design), dense)
+        nearest = float((ee - torch.tensor(g["goal_m"], dtype=torch.float64)).norm(dim=-1).min()) * 1e3
+        assert g["floor_mm"] <= nearest + 1e-9
+    assert p["std_over_executions_mm"] > 0   # executions are sensed as the rig senses: they differ
+    assert f["floor"]["max_mm"] <= f["max_mm"] + 1e-9 and f["floor"]["median_mm"] <= f["median_mm"] + 1e-9
+    with pytest.raises(ValueError, match="goal disk"):
+        disk_evaluation(agent, paper_design, ReachConfig(goal=centre))
+
+
+def test_the_policy_refinement_stage_runs_in_a_run_and_resumes_bit_identically(tmp_path, paper_design):
+    from tentacle_codesign.training import Run, RunConfig
+
+    paper_design.to_yaml(tmp_path / "base.yaml")
+    goal = _tip(paper_design, [1.3, 0.4]).tolist()
+    data = {"method": "direct", "design": str(tmp_path / "base.yaml"), "seed": 1, "budget_steps": 640, "num_envs": 16,
+            "checkpoint_every": 1, "task": {"goal": goal, "horizon": 8, "radius_error": 1e-4, "tip_noise": 2e-4},
+            "ppo": {"num_steps": 8, "num_minibatches": 2, "update_epochs": 1, "hidden": [16, 16]},
+            "stages": {"warm_start": 4, "warm_start_iters": 10, "warm_start_builds": 2, "policy_refine_steps": 4,
+                       "policy_refine_batch": 8, "policy_refine_design_lr": 0.01}}
+    whole = Run(RunConfig.from_dict(data), tmp_path / "whole", log=lambda s: None)
+    whole.train()
+    assert whole.stages["policy_refine"]["steps"] == 4 and whole.stages["static_search"]["builds"] == 2
+    part = Run(RunConfig.from_dict(data), tmp_path / "part", log=lambda s: None)
+    assert part.train(stop_after=2) == "stopped"
+    again = Run(RunConfig.from_dict(data), tmp_path / "part", log=lambda s: None)
+    again.train(resume=True)
+    for k, v in whole.policy().state_dict().items():
+        assert torch.equal(v, again.policy().state_dict()[k]), k
+    assert whole.design() == again.design()
+    with pytest.raises(ValueError, match="warm_start_builds"):
+        RunConfig.from_dict({**data, "task": {"goal": goal}})
+
+
+def test_evaluate_builds_reports_as_built_sensed_and_floor(tmp_path, paper_design, capsys):
+    import json
+
+    from tentacle_codesign.cli import main
+    from tentacle_codesign.training import Run, RunConfig
+
+    paper_design.to_yaml(tmp_path / "base.yaml")
+    goal = _tip(paper_design, [1.3, 0.4]).tolist()
+    Run(RunConfig.from_dict({"method": "fixed", "design": str(tmp_path / "base.yaml"), "budget_steps": 128,
+                             "num_envs": 16, "task": {"goal": goal, "horizon": 8},
+                             "ppo": {"num_steps": 8, "num_minibatches": 2, "update_epochs": 1, "hidden": [16]}}),
+        tmp_path / "run", log=lambda s: None).train()
+    args = ["evaluate", "--design", str(tmp_path / "run" / "design.yaml"), "--policy", str(tmp_path / "run" / "policy.pt")]
+    capsys.readouterr()
+    assert main(args + ["--builds", "24", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)["as_built"]
+    assert out["built"]["builds"] == 24 and out["sensed"]["sensing"]["servo_error"] == RIG_SENSING["servo_error"]
+    assert out["floor"]["median_mm"] <= out["built"]["median_mm"] + 1e-9
+    assert main(args + ["--builds", "24"]) == 0
+    text = capsys.readouterr().out
+    assert "as built (24 builds)" in text and "build floor (24 builds)" in text
+    assert main(args + ["--builds", "-1"]) == 2
+    assert "--builds: must be >= 0" in capsys.readouterr().err
