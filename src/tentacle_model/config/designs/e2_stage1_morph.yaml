@@ -1,0 +1,24 @@
+meta:
+  name: e2_stage1_morph
+  source_run: runs/e2_morph_seeds/seed0/stage1
+  method: morph
+  goal_base_frame_m: [0.3, 0.13]
+  goal_region_base_frame_m: null
+  final_distance_true_model_mm: 3.406023452454634
+  seed: 0
+  policy: config/policies/e2_stage1_morph/policy.pt
+flexion_radii:
+- [0.006265825214704099, 0.005542884201576868, 0.004566071268462114]
+- [0.007432104609858294, 0.009067336974497974, 0.01963081772327637]
+winch_radii: [0.01, 0.01]
+extension_radius: 0.015
+pre_elongation: [0.0, 0.0, 0.0]
+link_lengths: [0.15146774118093798, 0.10785732034987841, 0.08347134612969695]
+stiffness: 300.0
+joint_limits:
+- [-1.5707963267948966, 1.5707963267948966]
+- [-1.5707963267948966, 1.5707963267948966]
+- [-1.5707963267948966, 1.5707963267948966]
+winch_limits:
+- [-6.283185307179586, 6.283185307179586]
+- [-6.283185307179586, 6.283185307179586]

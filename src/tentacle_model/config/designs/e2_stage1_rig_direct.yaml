@@ -1,0 +1,24 @@
+meta:
+  name: e2_stage1_rig_direct
+  source_run: runs/e2_rig/stage1
+  method: direct
+  goal_base_frame_m: [0.3, 0.13]
+  goal_region_base_frame_m: null
+  final_distance_true_model_mm: 0.1637409000101243
+  seed: 0
+  policy: config/policies/e2_stage1_rig_direct/policy.pt
+flexion_radii:
+- [0.008444166195702922, 0.025691502815018433, 0.010994920276851783]
+- [0.012925340449687092, 0.006617246759171788, 0.029597254596498992]
+winch_radii: [0.01, 0.01]
+extension_radius: 0.015
+pre_elongation: [0.0, 0.0, 0.0]
+link_lengths: [0.11374751146785568, 0.12532532125666357, 0.09763657651290197]
+stiffness: 300.0
+joint_limits:
+- [-1.5707963267948966, 1.5707963267948966]
+- [-1.5707963267948966, 1.5707963267948966]
+- [-1.5707963267948966, 1.5707963267948966]
+winch_limits:
+- [-6.283185307179586, 6.283185307179586]
+- [-6.283185307179586, 6.283185307179586]

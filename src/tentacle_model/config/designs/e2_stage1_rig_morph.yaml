@@ -1,0 +1,24 @@
+meta:
+  name: e2_stage1_rig_morph
+  source_run: runs/e2_rig_morph/stage1
+  method: morph
+  goal_base_frame_m: [0.3, 0.13]
+  goal_region_base_frame_m: null
+  final_distance_true_model_mm: 0.10136103340713341
+  seed: 0
+  policy: config/policies/e2_stage1_rig_morph/policy.pt
+flexion_radii:
+- [0.0022931161837566392, 0.029770594246702947, 0.016762939326523663]
+- [0.009686251994862932, 0.010932048803073672, 0.02866340177398148]
+winch_radii: [0.01, 0.01]
+extension_radius: 0.015
+pre_elongation: [0.0, 0.0, 0.0]
+link_lengths: [0.10240343669629917, 0.17952101030078632, 0.054871389538949794]
+stiffness: 300.0
+joint_limits:
+- [-1.5707963267948966, 1.5707963267948966]
+- [-1.5707963267948966, 1.5707963267948966]
+- [-1.5707963267948966, 1.5707963267948966]
+winch_limits:
+- [-6.283185307179586, 6.283185307179586]
+- [-6.283185307179586, 6.283185307179586]
