@@ -105,6 +105,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1, help="e1: runs trained at once, one local process each; "
                    "with --seeds: seeds run at once")
     p.add_argument("--seed", type=int, help="override the config's seed")
+    p.add_argument("--builds", type=int, default=1000, metavar="N",
+                   help="e1, e2: fresh builds per as-built evaluation in the report (0: none; default 1000)")
     p.add_argument("--seeds", metavar="A-B", help="run once per seed (e.g. 0-4) into RUN_DIR/seedS, then the "
                    "statistics over seeds (seeds_report.md)")
     p.add_argument("--ray", metavar="ADDRESS", help="e1: run the sweep as tasks on the Ray cluster at ADDRESS "
@@ -258,11 +260,12 @@ def _experiment(args) -> int:
     torch.set_num_threads(args.threads or 1)
     if args.name == "e1":
         run_e1(args.config, args.run_dir, jobs=args.jobs, log=log, ray_address=args.ray, threads=args.threads,
-               seed=args.seed)
+               seed=args.seed, builds=args.builds)
     elif args.name == "manifold":
         run_manifold(args.config, args.run_dir, log=log)
     else:
-        run_e2(args.config, args.run_dir, method=args.method, log=log, threads=args.threads, seed=args.seed)
+        run_e2(args.config, args.run_dir, method=args.method, log=log, threads=args.threads, seed=args.seed,
+               builds=args.builds)
     return 0
 
 

@@ -165,7 +165,7 @@ def _plot_e2(states: dict, histories: dict, path: Path, method: str) -> None:
 
 
 def run_e2(config_path: str | Path, run_dir: str | Path, method: str | None = None, log=print,
-           threads: int | None = None, seed: int | None = None) -> dict:
+           threads: int | None = None, seed: int | None = None, builds: int = BUILDS) -> dict:
     """Run E2 (see the module docstring); writes report.md, e2.png and results.json in run_dir.
     ``threads`` and ``seed`` override the config's (torch thread count, default 1; seed)."""
     cfg = _check_e2(load_config(config_path))
@@ -173,6 +173,8 @@ def run_e2(config_path: str | Path, run_dir: str | Path, method: str | None = No
     method = method or cfg.get("method")
     if method not in METHODS or method == "fixed":
         raise ValueError(f"method: E2 co-designs, so it must be 'direct' or 'morph', got {method!r}")
+    if int(builds) < 0:
+        raise ValueError(f"--builds: must be >= 0, got {builds}")
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     stage1 = _stage_config(cfg, method, "stage1", cfg["design"])
@@ -194,14 +196,15 @@ def run_e2(config_path: str | Path, run_dir: str | Path, method: str | None = No
     for name, key, m in (("stage 1", "stage1", m1), ("stage 2", "stage2", m2)):
         ev = m["evaluation"]
         agent, task, _ = load_policy(run_dir / key / "policy.pt")
-        built = as_built(agent, TendonDesign.from_yaml(run_dir / key / "design.yaml"), task, BUILDS, seed=int(key[-1]))
+        built = (as_built(agent, TendonDesign.from_yaml(run_dir / key / "design.yaml"), task, builds, seed=int(key[-1]))
+                 if builds else None)
         stages.append({"as_built": built, "stage": key, "paper_goal": list(cfg[key]["paper_goal"]),
                        "goal_base_frame_m": list(paper_goal_to_base(*cfg[key]["paper_goal"])),
                        "free": list(cfg[key]["free"]), "env_steps": m["env_steps"], "train_seconds": m["train_seconds"],
                        "final_distance_mm": ev["mean_final_distance_mm"], "success": ev["success_rate"] > 0,
                        "paper_final_distance_mm": paper.get(key), "design": m["design"]})
     results = {"experiment": "e2", "method": method, "config_file": str(config_path), "stages": stages,
-               "frozen_in_stage2": frozen, "initial_design": d0.to_dict(), "seed": cfg.get("seed", 0),
+               "frozen_in_stage2": frozen, "initial_design": d0.to_dict(), "seed": cfg.get("seed", 0), "builds": int(builds),
                "threads": stage1.threads}
     (run_dir / "results.json").write_text(json.dumps(results, indent=1))
     (run_dir / "report.md").write_text(_e2_markdown(results, cfg, d0, d1, d2))
@@ -221,9 +224,9 @@ def _e2_markdown(results: dict, cfg: dict, d0, d1, d2) -> str:
         f"| {s['stage'][-1]} | ({s['paper_goal'][0]:g}, {s['paper_goal'][1]:g}) | "
         f"({s['goal_base_frame_m'][0]:g}, {s['goal_base_frame_m'][1]:g}) | {', '.join(s['free'])} | "
         f"{s['env_steps']:,} | {s['train_seconds']:.0f} s | **{s['final_distance_mm']:.2f} mm** | "
-        f"{s['paper_final_distance_mm']} mm | {_cell('built', s['as_built']['built'])} | "
-        f"{_cell('built', s['as_built']['sensed'])} | {_cell('built', s['as_built']['floor'])} |"
-        for s in results["stages"])
+        f"{s['paper_final_distance_mm']} mm | " + (" | ".join(_cell('built', s['as_built'][k]) for k in
+                                                             ("built", "sensed", "floor")) if s["as_built"] else "– | – | –")
+        + " |" for s in results["stages"])
     design_rows = "\n".join(
         f"| {label} | {_mm(d.flexion_radii[0])} / {_mm(d.flexion_radii[1])} | {_mm(d.link_lengths)} | "
         f"{_mm(d.pre_elongation)} |" for label, d in (("initial", d0), ("after stage 1", d1), ("after stage 2", d2)))
@@ -240,7 +243,7 @@ policy on the exact model of the stage's design (`stageK/design.yaml`), never a 
 |---|---|---|---|---:|---:|---:|---:|---:|---:|---:|
 {rows}
 
-*As built*: the stage's policy on {BUILDS} fresh builds of its design (every pulley radius and link
+*As built*: the stage's policy on {results['builds']} fresh builds of its design (every pulley radius and link
 length within ±0.1 mm, every pre-elongation within ±0.2 mm, uniform); *+ rig sensing*: sensed as
 the rig senses (`robust.RIG_SENSING`); *build floor*: the closest each build's exact model gets
 to the goal over the whole winch range (`floor.reach_floor`).
@@ -297,10 +300,12 @@ def e1_runs(cfg: dict) -> dict[str, Job]:
 
 
 def run_e1(config_path: str | Path, run_dir: str | Path, jobs: int = 1, log=print, ray_address: str | None = None,
-           threads: int | None = None, seed: int | None = None) -> dict:
+           threads: int | None = None, seed: int | None = None, builds: int = BUILDS) -> dict:
     """Run E1 (all goals, the co-design method and the baselines) as a sweep (local processes, or
     Ray tasks at ``ray_address``; :mod:`tentacle_codesign.sweep`) and write report.md, e1.png,
-    results.json."""
+    results.json. ``builds``: builds per as-built evaluation (0: no as-built columns)."""
+    if int(builds) < 0:
+        raise ValueError(f"--builds: must be >= 0, got {builds}")
     cfg = load_config(config_path)
     _override(cfg, threads, seed)
     runs = e1_runs(cfg)
@@ -320,63 +325,78 @@ def run_e1(config_path: str | Path, run_dir: str | Path, jobs: int = 1, log=prin
                 row[f"{m}_before_refine"] = refine["rms_final_distance_before_m"] * 1e3
             agent, task, _ = load_policy(run_dir / f"goal{k}_{m}" / "policy.pt")
             design = TendonDesign.from_yaml(run_dir / f"goal{k}_{m}" / "design.yaml")
-            row.update({f"{m}_{key}": value for key, value in as_built(agent, design, task, BUILDS, seed=k).items()})
+            if builds:
+                row.update({f"{m}_{key}": value for key, value in as_built(agent, design, task, builds, seed=k).items()})
         table.append(row)
     summary = {m: {"mean_final_distance_mm": float(np.mean([r[m] for r in table])),
                    "median_final_distance_mm": float(np.median([r[m] for r in table])),
                    "max_final_distance_mm": float(np.max([r[m] for r in table])),
                    "goals_within_2mm": int(sum(r[m] < 2.0 for r in table)),
                    "mean_seconds_per_goal": float(np.mean([r[f"{m}_seconds"] for r in table])),
-                   "built_median_of_medians_mm": float(np.median([r[f"{m}_built"]["median_mm"] for r in table])),
+                   **(_built_summary(table, m) if builds else {})}
+               for m in methods}
+    results = {"experiment": "e1", "config_file": str(config_path), "methods": methods, "goals": table,
+               "summary": summary, "paper_result_mm": cfg.get("paper_result_mm"), "seed": cfg.get("seed", 0),
+               "threads": cfg.get("threads", 1), "builds": int(builds)}
+    _e1_report(run_dir, config_path, cfg, results, metrics, builds)
+    log(f"wrote {run_dir / 'report.md'}")
+    return results
+
+
+def _built_summary(table: list, m: str) -> dict:
+    return {"built_median_of_medians_mm": float(np.median([r[f"{m}_built"]["median_mm"] for r in table])),
                    "sensed_median_of_medians_mm": float(np.median([r[f"{m}_sensed"]["median_mm"] for r in table])),
                    "goals_meeting_build_targets": int(sum(r[f"{m}_built"]["median_mm"] <= 0.5
                                                           and r[f"{m}_built"]["p95_mm"] <= 2.0
                                                           and r[f"{m}_sensed"]["median_mm"] <= 1.0 for r in table))}
-               for m in methods}
-    results = {"experiment": "e1", "config_file": str(config_path), "methods": methods, "goals": table,
-               "summary": summary, "paper_result_mm": cfg.get("paper_result_mm"), "seed": cfg.get("seed", 0),
-               "threads": cfg.get("threads", 1)}
+
+
+def _e1_report(run_dir: Path, config_path, cfg: dict, results: dict, metrics: dict, builds: int) -> None:
+    table, methods, goals, summary = results["goals"], results["methods"], cfg["paper_goals"], results["summary"]
     (run_dir / "results.json").write_text(json.dumps(results, indent=1))
     _plot_e1(run_dir, table, methods, metrics)
     cols = []   # (header, row key, format)
     for m in methods:
         if f"{m}_before_refine" in table[0]:
             cols.append((f"{m} before refinement, mm", f"{m}_before_refine", "{:.2f}"))
-        cols += [(f"{m}, mm", m, "{:.3f}"), (f"{m} as built, median / p95 mm", f"{m}_built", "built"),
-                 (f"{m} as built + rig sensing, median / p95 mm", f"{m}_sensed", "built"),
-                 (f"{m} build floor, median / p95 mm", f"{m}_floor", "built"),
-                 (f"{m}, s", f"{m}_seconds", "{:.0f}")]
+        cols.append((f"{m}, mm", m, "{:.3f}"))
+        if builds:
+            cols += [(f"{m} as built, median / p95 mm", f"{m}_built", "built"),
+                     (f"{m} as built + rig sensing, median / p95 mm", f"{m}_sensed", "built"),
+                     (f"{m} build floor, median / p95 mm", f"{m}_floor", "built")]
+        cols.append((f"{m}, s", f"{m}_seconds", "{:.0f}"))
     head = "| goal | paper (a, b) | base (x, y) | " + " | ".join(c[0] for c in cols) + " |"
     sep = "|---:|---|---|" + "---:|" * len(cols)
     rows = "\n".join(f"| {r['goal']} | ({r['paper_goal'][0]:g}, {r['paper_goal'][1]:g}) | "
                      f"({r['goal_base_frame_m'][0]:g}, {r['goal_base_frame_m'][1]:g}) | "
                      + " | ".join(_cell(c[2], r[c[1]]) for c in cols) + " |" for r in table)
+    built = lambda v: ("" if not builds else  # noqa: E731
+                       f"; as built (median over goals of the median) {v['built_median_of_medians_mm']:.2f} mm, "
+                       f"with the rig's sensing {v['sensed_median_of_medians_mm']:.2f} mm; "
+                       f"{v['goals_meeting_build_targets']}/{len(goals)} goals meet median ≤ 0.5 mm, p95 ≤ 2 mm as "
+                       f"built and median ≤ 1 mm with the sensing")
     lines = "\n".join(f"- {m}: mean {v['mean_final_distance_mm']:.3f} mm, median {v['median_final_distance_mm']:.3f} mm, "
                       f"max {v['max_final_distance_mm']:.3f} mm; {v['goals_within_2mm']}/{len(goals)} goals within 2 mm; "
-                      f"{v['mean_seconds_per_goal']:.0f} s of one core per goal; as built (median over goals of "
-                      f"the median) {v['built_median_of_medians_mm']:.2f} mm, with the rig's sensing "
-                      f"{v['sensed_median_of_medians_mm']:.2f} mm; {v['goals_meeting_build_targets']}/{len(goals)} goals "
-                      f"meet median ≤ 0.5 mm, p95 ≤ 2 mm as built and median ≤ 1 mm with the sensing"
-                      for m, v in summary.items())
-    (run_dir / "report.md").write_text(
-        f"# E1: goal reaching via re-fabrication\n\nConfig `{config_path}`, seed {results['seed']}, "
-        f"{results['threads']} torch thread(s); one run per goal and method "
-        f"(`goalK_METHOD/`), final distances of the deterministic policy on the exact model of each run's "
-        f"design (read back from its YAML); seconds are each run's training time on one core. "
-        f"Paper: {cfg.get('paper_result_mm')} mm mean (simulation), the initial design reaching 1 of 9 goals. "
-        f"*As built*: the same policy on {BUILDS} fresh builds of the design with every pulley radius and link "
+                      f"{v['mean_seconds_per_goal']:.0f} s of one core per goal{built(v)}" for m, v in summary.items())
+    as_built_text = ("" if not builds else
+        f"*As built*: the same policy on {builds} fresh builds of the design with every pulley radius and link "
         f"length off by up to ±0.1 mm and every pre-elongation by up to ±0.2 mm (uniform; "
         f"`robust.build_evaluation`): what a simulated precision is worth at a printer's and a slider's "
         f"tolerance; *+ rig sensing*: the same builds sensed as the rig senses (`robust.RIG_SENSING`: joint "
         f"noise 1 mrad, tip noise 0.2 mm per axis, winch noise 0.5 mrad, servo error ±0.01 rad, a camera lag "
         f"of up to 10 % of the step); *build floor*: the closest each build's exact model brings the tip to "
         f"the goal over the whole winch range (`floor.reach_floor`), what the design loses before any "
-        f"policy. *Before refinement*: "
+        f"policy. ")
+    (run_dir / "report.md").write_text(
+        f"# E1: goal reaching via re-fabrication\n\nConfig `{config_path}`, seed {results['seed']}, "
+        f"{results['threads']} torch thread(s); one run per goal and method "
+        f"(`goalK_METHOD/`), final distances of the deterministic policy on the exact model of each run's "
+        f"design (read back from its YAML); seconds are each run's training time on one core. "
+        f"Paper: {cfg.get('paper_result_mm')} mm mean (simulation), the initial design reaching 1 of 9 goals. "
+        f"{as_built_text}*Before refinement*: "
         f"the refinement's starting value, the rms final distance over its rollouts (the exact design for a "
         f"fixed goal; `stages.refine_batch` builds when the task has fabrication tolerances)."
         f"\n\n{head}\n{sep}\n{rows}\n\n{lines}\n\n![E1](e1.png)\n")
-    log(f"wrote {run_dir / 'report.md'}")
-    return results
 
 
 def _cell(fmt: str, value) -> str:

@@ -42,7 +42,9 @@ def _argv(name: str, config: Path, seed_dir: Path, seed: int, method: str | None
         if (seed_dir / "checkpoint.pt").exists():
             args.append("--resume")
     else:
-        args = base + ["experiment", name, "--config", str(config), "--run-dir", str(seed_dir), "--seed", str(seed)]
+        # the seed statistics use the exact final distances; the as-built columns are a single run's report
+        args = base + ["experiment", name, "--config", str(config), "--run-dir", str(seed_dir), "--seed", str(seed),
+                       "--builds", "0"]
         if method:
             args += ["--method", method]
     return args + (["--threads", str(threads)] if threads is not None else [])
