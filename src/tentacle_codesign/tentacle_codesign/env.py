@@ -242,6 +242,11 @@ def observe(config: ReachConfig, joint_angles, winch_angles, ee, goal):
     return torch.cat(parts, -1)
 
 
+#: Dimensions of each design field of one design (a leading batch axis adds one).
+FIELD_DIMS = {"flexion_radii": 2, "winch_radii": 1, "extension_radius": 0, "pre_elongation": 1,
+              "link_lengths": 1, "stiffness": 0, "joint_limits": 2, "winch_limits": 2}
+
+
 def check_design(design, num_envs: int | None = None) -> dict:
     """Design tensors (float64, detached) from a TendonDesign or a dict; each field has its
     own shape (shared) or a leading axis of num_envs (one design per environment)."""
@@ -252,8 +257,7 @@ def check_design(design, num_envs: int | None = None) -> dict:
     missing = [f for f in FIELDS if f not in design]
     if missing:
         raise ValueError(f"design: missing field(s) {missing}")
-    ref = {"flexion_radii": 2, "winch_radii": 1, "extension_radius": 0, "pre_elongation": 1,
-           "link_lengths": 1, "stiffness": 0, "joint_limits": 2, "winch_limits": 2}
+    ref = FIELD_DIMS
     out = {}
     for f in FIELDS:
         t = torch.as_tensor(design[f]).detach().double()

@@ -17,17 +17,15 @@ import itertools
 
 import torch
 
-from .env import settle
+from .env import FIELD_DIMS, settle
 
 
 def _expand(design: dict, index: torch.Tensor | None, count: int) -> dict:
     """Design tensors for ``count`` commands per entry: a shared field stays shared, a per-entry
     field (leading axis E) is gathered by ``index`` and given a command axis."""
-    ref = {"flexion_radii": 2, "winch_radii": 1, "extension_radius": 0, "pre_elongation": 1,
-           "link_lengths": 1, "stiffness": 0, "joint_limits": 2, "winch_limits": 2}
     out = {}
     for f, v in design.items():
-        if v.dim() == ref[f] + 1:   # per entry
+        if v.dim() == FIELD_DIMS[f] + 1:   # per entry
             v = v if index is None else v[index]
             out[f] = v.unsqueeze(1)
         else:
