@@ -100,6 +100,7 @@ COMMANDS = {
     "python bench/bench_driver.py": "help",
     "python bench/bench_env.py": "help",
     "python bench/bench_ppo_pendulum.py": "help",
+    "python bench/bench_training.py": "help",
     "python bench/bench_policy.py": "help",
     "python bench/bench_recorder.py": "help",
     "python bench/bench_emulated_rig.py": "help",

@@ -38,6 +38,7 @@ from .design_space import DesignSpace
 from .env import ReachConfig, build_errors, built, rollout, settle
 from .config_fields import check_fields
 from .method import Method
+from .robust import REFINE_LOSSES
 
 
 @dataclasses.dataclass
@@ -143,6 +144,8 @@ class StagesConfig:
         policy_refine_batch: its rollouts, >= 1; policy_refine_lr: its Adam step, > 0.
         policy_refine_design_lr: > 0 moves the design with the policy in that stage (Adam
             step on u), 0 keeps it.
+        policy_refine_loss: its objective over the final distances, "squared" (their mean
+            square) or "distance" (their mean; :data:`tentacle_codesign.robust.REFINE_LOSSES`).
     """
 
     warm_start: int = 0
@@ -155,12 +158,15 @@ class StagesConfig:
     policy_refine_batch: int = 256
     policy_refine_lr: float = 1e-3
     policy_refine_design_lr: float = 0.0
+    policy_refine_loss: str = "squared"
 
     def __post_init__(self):
         if not self.refine_lr > 0:
             raise ValueError(f"stages.refine_lr: must be > 0, got {self.refine_lr}")
         if not self.policy_refine_lr > 0:
             raise ValueError(f"stages.policy_refine_lr: must be > 0, got {self.policy_refine_lr}")
+        if self.policy_refine_loss not in REFINE_LOSSES:
+            raise ValueError(f"stages.policy_refine_loss: must be one of {REFINE_LOSSES}, got {self.policy_refine_loss!r}")
         if not self.policy_refine_design_lr >= 0:
             raise ValueError(f"stages.policy_refine_design_lr: must be >= 0, got {self.policy_refine_design_lr}")
         for name, least in (("warm_start", 0), ("warm_start_iters", 1), ("refine_steps", 0), ("refine_batch", 1),

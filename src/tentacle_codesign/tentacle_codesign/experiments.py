@@ -266,7 +266,7 @@ Stage directories: `stage1/`, `stage2/` (each a full training run: `summary.md`,
 
 # -- E1: one co-designed run per goal (and the fixed-design baseline), as a local process sweep
 
-E1_KEYS = {"experiment", "method", "baselines", "design", "free", "seed", "num_envs", "budget_steps",
+E1_KEYS = {"experiment", "method", "baselines", "design", "free", "seed", "num_envs", "budget_steps", "threads",
            "checkpoint_every", "task", "ppo", "direct", "morph", "stages", "cmaes", "by_method", "bounds", "paper_goals",
            "paper_result_mm", "notes"}
 

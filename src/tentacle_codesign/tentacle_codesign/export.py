@@ -242,7 +242,7 @@ def training_distributions(task, metrics: dict) -> dict:
         "stepping": "one quasi-static equilibrium per action (the policy node's settle rule)",
         "static_search_builds": (metrics.get("config") or {}).get("stages", {}).get("warm_start_builds", 0),
         "policy_refinement": None if refine is None else {
-            "steps": refine.get("steps"), "batch": refine.get("batch"),
+            "steps": refine.get("steps"), "batch": refine.get("batch"), "loss": refine.get("loss", "squared"),
             "rms_final_distance_before_m": refine.get("rms_before_m"),
             "rms_final_distance_after_m": refine.get("rms_after_m")},
     }

@@ -87,6 +87,11 @@ class MorphConfig:
         popsize, cma_iterations, cma_sigma: CMA-ES population, generations, initial step
             (unit box coordinates).
         extract_batch: visited inputs the extraction matches h on, >= 1.
+        reuse_outcome: the constraint reads the outcome mean h_ψ(θ_J, θ_A') that the policy's
+            log-probability of the same minibatch already computed (on the same inputs when the
+            task senses exactly) instead of a second pass of h: the same loss with one forward
+            and backward pass of the proxy fewer per minibatch (``bench/bench_training.py``).
+            False (default) keeps the two passes, bit for bit as the runs recorded with them.
     """
 
     alpha: float = 10.0
@@ -102,6 +107,7 @@ class MorphConfig:
     cma_iterations: int = 30
     cma_sigma: float = 0.1
     extract_batch: int = 256
+    reuse_outcome: bool = False
 
     def __post_init__(self):
         self.hidden = tuple(int(h) for h in self.hidden)
@@ -198,12 +204,12 @@ class MorphDist:
         self.agent, self.obs = agent, obs
         mean = agent.policy.actor_mean(nobs)
         self.motor = Normal(mean, agent.policy.actor_logstd.expand_as(mean).exp())
-        self.command = None
+        self.command = self.outcome_mean = None
 
     def _outcome(self, a: torch.Tensor) -> Normal:
         self.command = self.agent.command(self.obs, a).detach()
-        mean = self.agent.proxy(self.obs[:, :self.agent.n], self.command)
-        return Normal(mean, self.agent.proxy_logstd.expand_as(mean).exp())
+        self.outcome_mean = self.agent.proxy(self.obs[:, :self.agent.n], self.command)
+        return Normal(self.outcome_mean, self.agent.proxy_logstd.expand_as(self.outcome_mean).exp())
 
     def sample(self) -> torch.Tensor:
         a = self.motor.sample()
@@ -225,6 +231,8 @@ class MorphAgent(nn.Module):
     ``dist(nobs, obs)`` is :class:`MorphDist`; ``env_action(sample)`` hands the proxy env the
     winch command θ_A' of the sampled motor action and the sampled outcome y: (E, M + N + 2).
     """
+
+    uses_raw_obs = True   # the outcome's mean is h_ψ of the raw (θ_J, θ_A')
 
     def __init__(self, policy: Agent, proxy: Proxy, task: ReachConfig, design: dict, num_joints: int,
                  init_log_std: float, proxy_lr_scale: float = 1.0):
@@ -263,6 +271,11 @@ class MorphAgent(nn.Module):
             raise ValueError("MorphAgent.dist: needs the raw observations (θ_J, θ_A)")
         self._last = MorphDist(self, nobs, obs)
         return self._last
+
+    def last_outcome_mean(self) -> torch.Tensor:
+        """h_ψ(θ_J, θ_A') (B, N + 2), scaled units, of the last :meth:`dist`'s sample or
+        log-probability, with its graph."""
+        return self._last.outcome_mean
 
     def env_action(self, sample):
         return torch.cat([self._last.command, sample[:, self.m:].double()], -1)
@@ -393,7 +406,11 @@ class Morph:
     def constraint_loss(self, batch: dict, mb: torch.Tensor):
         """α‖h − q_φ̂‖² on the minibatch's visited inputs (step 3), and its statistics."""
         theta, cmd, target = self.env.constraint_data()
-        err = ((self.agent.proxy(theta[mb], cmd[mb]) - target[mb]) ** 2).sum(-1).mean()
+        if self.cfg.reuse_outcome:   # PPO computed this minibatch's log-probability just before
+            h = self.agent.last_outcome_mean()
+        else:
+            h = self.agent.proxy(theta[mb], cmd[mb])
+        err = ((h - target[mb]) ** 2).sum(-1).mean()
         return self.cfg.alpha * err, {"proxy_error": err.item()}
 
     def extract(self, iteration: int) -> dict:
@@ -437,6 +454,10 @@ class MorphMethod(Method):
 
     def __init__(self, config, space: DesignSpace, base, ppo_config):
         self.cfg, self.space, self.base = config, space, base
+        if config.morph.reuse_outcome and config.task.noisy:
+            raise ValueError("morph.reuse_outcome: the policy's outcome is h of the *observed* θ_J and the "
+                             "constraint's of the true one; with the task's sensing noise or lag they differ "
+                             "(set reuse_outcome false)")
         self.morph = Morph(space, config.task, config.morph, ppo_config, config.num_envs, config.seed)
         self.env, self.agent, self.aux_loss = self.morph.env, self.morph.agent, self.morph.constraint_loss
 

@@ -130,15 +130,23 @@ class Agent(nn.Module):
         """V of normalised observations, (E,)."""
         return self.critic(nobs).squeeze(-1)
 
+    #: Whether :meth:`dist` reads the raw observations (PPO's update then gathers them too).
+    uses_raw_obs = False
+
     def dist(self, nobs: torch.Tensor, obs: torch.Tensor | None = None) -> Normal:
         """The stochastic policy at normalised observations ``nobs`` (``obs``: the raw ones,
-        unused here; an agent whose action distribution needs raw quantities reads them)."""
+        unused here; an agent whose action distribution needs raw quantities sets
+        ``uses_raw_obs`` and reads them)."""
         mean = self.actor_mean(nobs)
         return Normal(mean, self.actor_logstd.expand_as(mean).exp())
 
     def env_action(self, sample: torch.Tensor) -> torch.Tensor:
         """What the environment receives for a sample of :meth:`dist`: clipped to [-1, 1]."""
         return sample.clamp(-1.0, 1.0)
+
+
+#: The batch entries every minibatch loss reads ("raw_obs" too for an agent with ``uses_raw_obs``).
+MINIBATCH_KEYS = ("obs", "actions", "logprobs", "advantages", "returns", "values")
 
 
 class PPO:
@@ -238,28 +246,32 @@ class PPO:
             for g in self.optimizer.param_groups:
                 g["lr"] = frac * g["initial_lr"]
         n = batch["obs"].shape[0]
+        # one gather per tensor and epoch, then minibatches are slices (views): the same rows
+        # in the same order as indexing each minibatch, without a gather per minibatch
+        keys = MINIBATCH_KEYS + (("raw_obs",) if getattr(agent, "uses_raw_obs", False) else ())
         clipfracs, approx_kl, aux_stats = [], torch.tensor(0.0), {}
         for _ in range(cfg.update_epochs):
             order = torch.randperm(n)
+            shuffled = {k: batch[k][order] for k in keys}
             for start in range(0, n, self.minibatch_size):
                 mb = order[start:start + self.minibatch_size]
-                d = agent.dist(batch["obs"][mb], batch["raw_obs"][mb])
-                newlogprob = d.log_prob(batch["actions"][mb]).sum(-1)
+                b = {k: v[start:start + self.minibatch_size] for k, v in shuffled.items()}
+                d = agent.dist(b["obs"], b.get("raw_obs"))
+                newlogprob = d.log_prob(b["actions"]).sum(-1)
                 entropy = d.entropy().sum(-1)
-                newvalue = agent.value(batch["obs"][mb])
-                logratio = newlogprob - batch["logprobs"][mb]
+                newvalue = agent.value(b["obs"])
+                logratio = newlogprob - b["logprobs"]
                 ratio = logratio.exp()
                 with torch.no_grad():
                     approx_kl = ((ratio - 1) - logratio).mean()
                     clipfracs.append(((ratio - 1.0).abs() > cfg.clip_coef).float().mean().item())
-                adv = batch["advantages"][mb]
+                adv = b["advantages"]
                 if cfg.norm_adv and adv.numel() > 1:
                     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
                 pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
-                ret = batch["returns"][mb]
+                ret = b["returns"]
                 if cfg.clip_vloss:
-                    v_clipped = batch["values"][mb] + (newvalue - batch["values"][mb]).clamp(-cfg.clip_coef,
-                                                                                           cfg.clip_coef)
+                    v_clipped = b["values"] + (newvalue - b["values"]).clamp(-cfg.clip_coef, cfg.clip_coef)
                     v_loss = 0.5 * torch.max((newvalue - ret) ** 2, (v_clipped - ret) ** 2).mean()
                 else:
                     v_loss = 0.5 * ((newvalue - ret) ** 2).mean()

@@ -49,12 +49,23 @@ def _batch(design: dict, task: ReachConfig, batch: int, seed: int) -> tuple[dict
     return errors, goals, init
 
 
+#: Objectives of :func:`refine_policy` over a batch's final distances d (m).
+REFINE_LOSSES = ("squared", "distance")
+#: m: the "distance" objective is mean sqrt(d² + ε²), smooth where a goal is hit exactly.
+DISTANCE_SMOOTHING = 1e-4
+
+
 def refine_policy(agent, design: TendonDesign | dict, task: ReachConfig, steps: int = 200, batch: int = 32,
                   lr: float = 1e-3, seed: int = 0, space: DesignSpace | None = None, u: torch.Tensor | None = None,
-                  design_lr: float = 0.0, log=print) -> dict:
+                  design_lr: float = 0.0, loss: str = "squared", log=print) -> dict:
     """Adam on the actor's weights (and, with ``space``, ``u`` and ``design_lr`` > 0, on the design
-    u jointly) along the exact gradient of the mean squared final distance over ``batch``
-    rollouts (:func:`_batch`), sensed as the task senses when it is noisy.
+    u jointly) along the exact gradient of the final distances over ``batch`` rollouts
+    (:func:`_batch`), sensed as the task senses when it is noisy.
+
+    ``loss``: "squared", the mean squared final distance (rms: a far goal weighs as its
+    distance squared); "distance", the mean final distance (smoothed by
+    :data:`DISTANCE_SMOOTHING`): every goal weighs alike, so goals of a disk that the design
+    cannot reach do not drown the gradient of the many it can.
 
     The batch, its builds and its sensor noise are drawn once (the noise generator is re-seeded
     every step), so the loss is one deterministic function of the weights and the weights of
@@ -65,6 +76,8 @@ def refine_policy(agent, design: TendonDesign | dict, task: ReachConfig, steps: 
     if int(steps) < 0 or int(batch) < 1 or not lr > 0 or design_lr < 0:
         raise ValueError(f"refine_policy: steps >= 0, batch >= 1, lr > 0, design_lr >= 0; got "
                          f"{steps}, {batch}, {lr}, {design_lr}")
+    if loss not in REFINE_LOSSES:
+        raise ValueError(f"refine_policy: loss must be one of {REFINE_LOSSES}, got {loss!r}")
     joint = design_lr > 0
     if joint and (space is None or u is None):
         raise ValueError("refine_policy: design_lr > 0 needs the design space and its u")
@@ -78,27 +91,33 @@ def refine_policy(agent, design: TendonDesign | dict, task: ReachConfig, steps: 
         params.append({"params": [u], "lr": design_lr})
     optimizer = torch.optim.Adam(params)
     noise = torch.Generator().manual_seed(int(seed) + 1)
-    best, best_state, best_u, first = float("inf"), None, None, None
+    best, best_state, best_u, first, kept = float("inf"), None, None, None, None
     for k in range(int(steps) + 1):
         tensors = space.tensors(u) if joint else base
         out = rollout(built(tensors, errors), task, lambda o: agent(o).double(), goals, init,
                       generator=noise.manual_seed(int(seed) + 1) if task.noisy else None)
-        loss = ((out["end_effector"][-1] - goals) ** 2).sum(-1).mean()  # m², not the sqrt: finite at 0
-        rms = float(loss.detach().sqrt())
-        first = rms if first is None else first
-        if rms < best:
-            best, best_state = rms, {n: v.detach().clone() for n, v in agent.actor_mean.state_dict().items()}
+        sq = ((out["end_effector"][-1] - goals) ** 2).sum(-1)   # m², not the sqrt: finite at 0
+        objective = sq.mean() if loss == "squared" else (sq + DISTANCE_SMOOTHING ** 2).sqrt().mean()
+        with torch.no_grad():
+            now = (float(sq.mean().sqrt()), float(sq.sqrt().mean()))   # rms and mean final distance, m
+        first = now if first is None else first
+        if float(objective.detach()) < best:
+            best, kept = float(objective.detach()), now
+            best_state = {n: v.detach().clone() for n, v in agent.actor_mean.state_dict().items()}
             best_u = u.detach().clone() if joint else None
         if k == steps:
             break
         optimizer.zero_grad()
-        (loss * 1e6).backward()  # mm²: Adam is scale free, but this keeps the grads readable
+        (objective * (1e6 if loss == "squared" else 1e3)).backward()  # mm² or mm: readable grads (Adam is scale free)
         optimizer.step()
         if k % max(1, int(steps) // 5) == 0:
-            log(f"policy refinement: step {k}/{steps}, rms final distance {rms * 1e3:.3f} mm")
+            log(f"policy refinement: step {k}/{steps}, final distance rms {now[0] * 1e3:.3f} mm, "
+                f"mean {now[1] * 1e3:.3f} mm")
     agent.actor_mean.load_state_dict(best_state)
-    log(f"policy refinement: rms final distance over the batch {first * 1e3:.3f} -> {best * 1e3:.3f} mm")
-    out = {"rms_before_m": first, "rms_after_m": best, "steps": int(steps), "batch": int(batch)}
+    log(f"policy refinement ({loss}): final distance over the batch, rms {first[0] * 1e3:.3f} -> "
+        f"{kept[0] * 1e3:.3f} mm, mean {first[1] * 1e3:.3f} -> {kept[1] * 1e3:.3f} mm")
+    out = {"rms_before_m": first[0], "rms_after_m": kept[0], "mean_before_m": first[1], "mean_after_m": kept[1],
+           "loss": loss, "steps": int(steps), "batch": int(batch)}
     if joint:
         out["u"] = best_u
     return out

@@ -305,7 +305,8 @@ class Run:
                 self.method.before_rollout()
                 stats = ppo.iterate()
                 stats.update(self.method.after_update(ppo.iteration, ppo.agent))
-                self.elapsed += time.perf_counter() - t0
+                stats["update_wall_s"] = time.perf_counter() - t0   # rollout, PPO and the method's step
+                self.elapsed += stats["update_wall_s"]
                 stats["elapsed_s"] = self.elapsed
                 self.history.append(stats)
                 done_here += 1
@@ -378,7 +379,7 @@ class Run:
         u0 = self.method.design_u() if joint else None
         result = refine_policy(self.policy(), self.design(), c.task, s.policy_refine_steps, s.policy_refine_batch,
                                s.policy_refine_lr, seed=c.seed, space=self.space if joint else None, u=u0,
-                               design_lr=s.policy_refine_design_lr, log=self.log)
+                               design_lr=s.policy_refine_design_lr, loss=s.policy_refine_loss, log=self.log)
         if joint:
             self.method.set_design_u(result.pop("u"))
         seconds = time.perf_counter() - t0

@@ -193,3 +193,27 @@ def test_e1_on_a_local_ray_instance_lands_the_same_runs_as_local_processes(tmp_p
             assert (tmp_path / "ray" / name / f).is_file()
         log = (tmp_path / "ray" / "configs" / f"{name}.log").read_text()
         assert "final distance on the true model" in log
+
+
+def test_the_fast_e1_config_changes_only_the_training_loop():
+    """bench/bench_training.py compares e1.yaml and e1_fast.yaml on equal terms: every run of the
+    fast sweep is the same run as e1.yaml's but for the loop's throughput settings."""
+    from tentacle_codesign.cmaes import parse_config
+    from tentacle_codesign.experiments import e1_runs
+    from tentacle_codesign.training import load_config
+
+    slow, fast = (e1_runs(load_config(REPO / "config" / "codesign" / f)) for f in ("e1.yaml", "e1_fast.yaml"))
+    assert list(slow) == list(fast) and len(slow) == 36
+    loop = {"num_envs", "threads", "budget_steps"}
+    for name in slow:
+        a, b = slow[name].config, fast[name].config
+        if name.endswith("_cmaes"):   # baseline (c) keeps e1.yaml's candidates
+            (ra, ca), (rb, cb) = (parse_config(c) for c in (a, b))
+            ra, rb = ra.to_dict(), rb.to_dict()
+            assert {k for k in ra if ra[k] != rb[k]} == {"morph"} and ca == cb, name   # morph: unused by (c)
+            continue
+        assert {k for k in a if a[k] != b[k]} == loop | {"ppo", "morph"}, name
+        assert (b["num_envs"], b["threads"]) == (4096, 2) and b["budget_steps"] > 5 * a["budget_steps"]
+        assert {k for k in a["ppo"] if a["ppo"][k] != b["ppo"][k]} == {"num_minibatches", "update_epochs",
+                                                                       "learning_rate"}, name
+        assert {k for k in a["morph"] if a["morph"][k] != b["morph"][k]} == {"reuse_outcome"}, name

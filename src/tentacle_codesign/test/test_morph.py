@@ -5,6 +5,7 @@ import subprocess
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 import yaml
 
@@ -132,3 +133,39 @@ def test_morph_stop_and_resume_is_the_same_run(tmp_path):
         assert torch.equal(a[k], b[k]), k
     da, db = (TendonDesign.from_yaml(tmp_path / d / "design.yaml") for d in ("straight", "split"))
     assert da == db and not np.allclose(da.flexion_radii, TendonDesign.from_yaml(PAPER_DESIGN).flexion_radii)
+
+
+def test_reused_outcome_is_the_constraint_of_the_same_inputs(paper_design):
+    """morph.reuse_outcome: the constraint read from the policy's proxy pass equals a second pass
+    on the recorded inputs (value and gradient on h's weights), and it refuses a sensed task."""
+    task = ReachConfig(goal=paper_goal_to_base(0.13, 0.3), horizon=3, max_step=0.3)
+    space = DesignSpace(paper_design, free=["flexion_radii"])
+    losses, grads = [], []
+    for reuse in (False, True):
+        morph = Morph(space, task, MorphConfig(reuse_outcome=reuse, hidden=(16, 16)), PPOConfig(hidden=(8, 8)),
+                      num_envs=6, seed=0)
+        env, agent = morph.env, morph.agent
+        obs = env.reset(seed=0)
+        env.begin_rollout()
+        raw, actions = [], []
+        for _ in range(4):   # across an auto-reset (horizon 3)
+            with torch.no_grad():
+                sample = agent.dist(agent.normalize(obs), obs).sample()
+            raw.append(obs)
+            actions.append(sample)
+            obs, *_ = env.step(agent.env_action(sample))
+        raw, actions = torch.cat(raw), torch.cat(actions)
+        mb = torch.tensor([5, 0, 17, 9, 22, 3])
+        agent.dist(agent.normalize(raw[mb]), raw[mb]).log_prob(actions[mb])   # as PPO's update does first
+        loss, _ = morph.constraint_loss({}, mb)
+        agent.zero_grad()
+        loss.backward()
+        losses.append(loss.detach())
+        grads.append(agent.proxy.net[0].weight.grad.clone())
+    assert losses[0] > 0
+    torch.testing.assert_close(losses[1], losses[0], rtol=1e-6, atol=0)
+    torch.testing.assert_close(grads[1], grads[0], rtol=1e-5, atol=1e-9)
+    config = {"method": "morph", "design": str(PAPER_DESIGN), "budget_steps": 100, "num_envs": 4,
+              "task": {"paper_goal": [0.13, 0.3], "joint_noise": 0.001}, "morph": {"reuse_outcome": True}}
+    with pytest.raises(ValueError, match="morph.reuse_outcome"):
+        Run(RunConfig.from_dict(config), "/nonexistent", log=lambda s: None)
