@@ -12,7 +12,7 @@
 # So the static search asks one design to reach 25 points of the disk (its centre, 8 at half
 # the radius, 16 on the rim; 256 random designs, 600 iterations), the design is refined over 64
 # goals after training, and the policy and the design are then refined together by exact
-# gradients over 256 goals (stages.policy_refine_*).
+# gradients over 256 goals on their mean final distance (stages.policy_refine_*).
 # Run: tentacle-codesign train --config config/codesign/e3.yaml --run-dir runs/e3
 method: direct
 design: config/designs/paper_initial.yaml
@@ -46,3 +46,6 @@ stages:
   policy_refine_batch: 256
   policy_refine_lr: 0.001
   policy_refine_design_lr: 0.01
+  policy_refine_loss: distance   # the mean final distance, not its square: with the square, the goals
+                                 # the design cannot reach drowned the rest (seeds 1 and 4 stalled at an
+                                 # rms of 6.5 and 6.0 mm; from seed 1's state, the mean moved 4.8 -> 2.5 mm)

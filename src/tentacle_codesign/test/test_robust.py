@@ -125,6 +125,32 @@ def test_refining_over_builds_beats_refining_on_the_exact_design_as_built(paper_
     assert results["builds"]["median_mm"] < 0.7 * results["exact"]["median_mm"]
 
 
+def test_the_distance_objective_weighs_every_goal_alike(paper_design):
+    """loss="distance" descends the mean final distance (not its square) over a disk of goals much
+    of which the design cannot reach, so it ends with the lower mean of the two objectives."""
+    from tentacle_codesign.direct import StagesConfig
+
+    c = _tip(paper_design, [1.3, 0.4]).tolist()
+    task = ReachConfig(goal_center=tuple(c), goal_radius=0.1, horizon=8, max_step=0.5)
+    out = {}
+    for loss in ("squared", "distance"):
+        torch.manual_seed(3)
+        agent = Agent(9, 2, (32, 32))
+        with torch.no_grad():   # the normaliser PPO would have fitted
+            agent.obs_mean.copy_(torch.tensor([0.3, 0.3, 0.3, 1.0, 0.5, c[0], c[1], c[0], c[1]]))
+            agent.obs_var.copy_(torch.tensor([0.3, 0.3, 0.3, 1.0, 1.0, 0.1, 0.1, 0.1, 0.1]) ** 2)
+        out[loss] = refine_policy(agent, paper_design, task, steps=100, batch=32, lr=1e-3, seed=0, loss=loss,
+                                  log=lambda s: None)
+        assert out[loss]["loss"] == loss and out[loss]["mean_after_m"] < 0.2 * out[loss]["mean_before_m"]
+    print({k: (v["rms_after_m"], v["mean_after_m"]) for k, v in out.items()})
+    assert out["distance"]["mean_before_m"] == out["squared"]["mean_before_m"]   # the same batch and start
+    assert out["distance"]["mean_after_m"] < 0.98 * out["squared"]["mean_after_m"]
+    with pytest.raises(ValueError, match="loss must be one of"):
+        refine_policy(Agent(9, 2, (4,)), paper_design, task, steps=1, loss="huber", log=lambda s: None)
+    with pytest.raises(ValueError, match="stages.policy_refine_loss"):
+        StagesConfig(policy_refine_loss="l1")
+
+
 def test_build_evaluation_without_tolerances_is_the_exact_rollout(paper_design):
     torch.manual_seed(1)
     agent = Agent(7, 2, (16,))
