@@ -107,7 +107,8 @@ def write_csv(path: Path, columns: Sequence[str], rows: list[dict]) -> None:
             writer.writerow([repr(float(r[c])) if isinstance(r[c], float) else r[c] for c in columns])
 
 
-def _figure(width: float, height: float):
+def new_figure(width: float, height: float):
+    """A matplotlib Figure of width × height inches on its own Agg canvas (the reports' figures)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -116,7 +117,8 @@ def _figure(width: float, height: float):
     return fig
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
+    """Lay out and write ``fig`` to ``path`` (PNG by its suffix); returns the path."""
     fig.tight_layout()
     fig.savefig(path)
     return path
@@ -140,7 +142,7 @@ def plot_rollouts(episodes: list[Episode], path: Path, steps: int = 5) -> Path |
     # one scale for every panel: the box around every chain and goal drawn
     xy = np.concatenate([np.concatenate([p[4], p[5]]) for p in panels] + [ep.goal[None] for ep in chosen])
     lo, hi = xy.min(axis=0) - 0.02, xy.max(axis=0) + 0.02
-    fig = _figure(2.6 * steps, 2.6 * len(chosen) * max(0.5, (hi[1] - lo[1]) / (hi[0] - lo[0])) + 0.6)
+    fig = new_figure(2.6 * steps, 2.6 * len(chosen) * max(0.5, (hi[1] - lo[1]) / (hi[0] - lo[0])) + 0.6)
     for row, col, ep, k, simulated, recorded in panels:
         ax = fig.add_subplot(len(chosen), steps, row * steps + col + 1)
         ax.plot(simulated[:, 0], simulated[:, 1], "-o", color="0.65", lw=5, ms=6, label="simulated")
@@ -154,7 +156,7 @@ def plot_rollouts(episodes: list[Episode], path: Path, steps: int = 5) -> Path |
         ax.tick_params(labelsize=6)
         if row == 0 and col == 0:
             ax.legend(fontsize=6, loc="best")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_distances(episodes: list[Episode], path: Path) -> Path | None:
@@ -162,7 +164,7 @@ def plot_distances(episodes: list[Episode], path: Path) -> Path | None:
     done = [ep for ep in episodes if ep.complete and len(ep.distance[0])]
     if not done:
         return None
-    fig = _figure(7, 4)
+    fig = new_figure(7, 4)
     ax = fig.add_subplot(1, 1, 1)
     labelled = set()
     for ep in done:
@@ -173,7 +175,7 @@ def plot_distances(episodes: list[Episode], path: Path) -> Path | None:
     ax.set_ylabel("distance to goal (mm)")
     ax.set_title("distance to goal, one line per episode")
     ax.legend()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_histograms(episodes: list[Episode], path: Path) -> Path | None:
@@ -184,7 +186,7 @@ def plot_histograms(episodes: list[Episode], path: Path) -> Path | None:
               ("tip_b", "(b) same_commands: end effector error (mm)")]
     if not any(len(getattr(ep, attr)) for ep in done for attr, _ in panels):
         return None
-    fig = _figure(9, 6)
+    fig = new_figure(9, 6)
     for i, (attr, title) in enumerate(panels):
         ax = fig.add_subplot(2, 2, i + 1)
         for mode, color in COLORS.items():
@@ -199,7 +201,7 @@ def plot_histograms(episodes: list[Episode], path: Path) -> Path | None:
         ax.tick_params(labelsize=7)
         if ax.has_data():
             ax.legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def write_report(result: dict, bags: list[BagData], episodes: list[Episode], out: Path, plots: dict) -> Path:

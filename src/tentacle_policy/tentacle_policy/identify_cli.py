@@ -30,7 +30,7 @@ import yaml
 from tentacle_model import DesignError, TendonDesign
 from tentacle_model.paths import DESIGNS, InputNotFoundError, resolve_input
 from tentacle_policy.analysis import pair_episodes
-from tentacle_policy.analysis_report import _figure, _save
+from tentacle_policy.analysis_report import new_figure, save_figure
 from tentacle_policy.bag_reader import AnalysisError, BagData, read_bag
 from tentacle_policy.identify import (DEFAULT_FREE, GROUPS, Fit, IdentifyError, Samples, bootstrap, fit,
                                       hysteresis_floor, identifiability, residuals, values_of)
@@ -89,7 +89,7 @@ def _plot_residuals(design, fit_: Fit, samples: Samples, path: Path) -> Path:
     import torch
 
     from tentacle_policy.identify import predict
-    fig = _figure(10, 3.4)
+    fig = new_figure(10, 3.4)
     drawing = values_of(design, np.zeros(design.num_joints))
     with torch.no_grad():
         before = predict(design, drawing, samples.winch_angles)[0].numpy()
@@ -103,18 +103,18 @@ def _plot_residuals(design, fit_: Fit, samples: Samples, path: Path) -> Path:
         ax.set_title(f"joint {j + 1}: model vs measured (rad)", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _plot_singular_values(s: np.ndarray, path: Path) -> Path:
-    fig = _figure(5, 3)
+    fig = new_figure(5, 3)
     ax = fig.add_subplot(1, 1, 1)
     ax.semilogy(np.arange(1, len(s) + 1), np.maximum(s, 1e-18), "o-")
     ax.set_xlabel("index", fontsize=8)
     ax.set_ylabel("singular value (σ per tolerance step)", fontsize=8)
     ax.set_title("scaled Jacobian, every parameter free", fontsize=8)
     ax.tick_params(labelsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _fmt(v: float, group: str) -> str:
