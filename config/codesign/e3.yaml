@@ -10,7 +10,7 @@
 # The design decides E3: with the PPO design gradient alone the floor over the disk was a
 # median 20.6 mm (the policy ended 22.0 mm off: it lost little; the design could not reach).
 # So the static search asks one design to reach 25 points of the disk (its centre, 8 at half
-# the radius, 16 on the rim; 256 random designs, 600 iterations), the design is refined over 64
+# the radius, 16 on the rim; 1,024 random designs, 600 iterations), the design is refined over 64
 # goals after training, and the policy and the design are then refined together by exact
 # gradients over 256 goals on their mean final distance (stages.policy_refine_*).
 # Run: tentacle-codesign train --config config/codesign/e3.yaml --run-dir runs/e3
@@ -37,7 +37,7 @@ direct:
   batch: 64                # random goals: average the design gradient over 64 of them
   start_inset: 0.02
 stages:
-  warm_start: 256
+  warm_start: 1024          # 256 left seed 4 a design 38.8 mm from its worst disk point (1024: 22.8 mm)
   warm_start_iters: 600
   refine_steps: 200
   refine_lr: 0.01
