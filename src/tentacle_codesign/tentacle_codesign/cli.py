@@ -198,11 +198,11 @@ def _evaluate(args) -> int:
               f"median {result['median_final_distance_mm']:.2f} mm, max {result['max_final_distance_mm']:.2f} mm, "
               f"within {task.bonus_radius * 1e3:g} mm: {result['success_rate']:.0%}"
               + ("" if result["same_design_as_training"] else " (not the design it was trained on)"))
-        for key, label in (("built", "as built"), ("sensed", "as built, rig sensing"), ("floor", "build floor")):
-            if "as_built" in result:
-                r = result["as_built"][key]
-                print(f"{label} ({args.builds} builds): median {r['median_mm']:.2f} mm, p95 {r['p95_mm']:.2f} mm, "
-                      f"max {r['max_mm']:.2f} mm, within 2 mm: {r['within_2mm']:.0%}")
+        labels = (("built", "as built"), ("sensed", "as built, rig sensing"), ("floor", "build floor"))
+        for key, label in labels if "as_built" in result else ():
+            r = result["as_built"][key]
+            print(f"{label} ({args.builds} builds): median {r['median_mm']:.2f} mm, p95 {r['p95_mm']:.2f} mm, "
+                  f"max {r['max_mm']:.2f} mm, within 2 mm: {r['within_2mm']:.0%}")
     return 0
 
 

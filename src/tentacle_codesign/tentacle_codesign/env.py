@@ -270,6 +270,19 @@ def check_design(design, num_envs: int | None = None) -> dict:
     return out
 
 
+def sample_goals(config: ReachConfig, count: int, generator: torch.Generator) -> torch.Tensor:
+    """Goals (count, 2) m as the task draws them: its fixed goal, or uniform (by area) in its
+    goal disk (draws from ``generator`` only then; on the generator's device)."""
+    c, device = config, generator.device
+    if not c.multi_goal:
+        return torch.tensor(c.goal, dtype=torch.float64, device=device).expand(count, 2)
+    # uniform in the disk: radius ∝ sqrt(u)
+    u = torch.rand(count, 2, generator=generator, device=device, dtype=torch.float64)
+    r, phi = c.goal_radius * u[:, 0].sqrt(), 2 * np.pi * u[:, 1]
+    centre = torch.tensor(c.goal_center, dtype=torch.float64, device=device)
+    return centre + torch.stack([r * phi.cos(), r * phi.sin()], -1)
+
+
 class TentacleReachEnv:
     """E reaching environments on the exact model, batched in torch (float64).
 
@@ -309,20 +322,10 @@ class TentacleReachEnv:
 
     # -- state
 
-    def _sample_goals(self, count: int) -> torch.Tensor:
-        c = self.config
-        if not c.multi_goal:
-            return torch.tensor(c.goal, dtype=torch.float64, device=self.device).expand(count, 2)
-        # uniform in the disk: radius ∝ sqrt(u)
-        u = torch.rand(count, 2, generator=self.generator, device=self.device, dtype=torch.float64)
-        r, phi = c.goal_radius * u[:, 0].sqrt(), 2 * np.pi * u[:, 1]
-        centre = torch.tensor(c.goal_center, dtype=torch.float64, device=self.device)
-        return centre + torch.stack([r * phi.cos(), r * phi.sin()], -1)
-
     def initial_state(self, goals: torch.Tensor | None = None) -> dict:
         """A fresh state for all E environments (samples goals and initial winch angles)."""
         e, c = self.num_envs, self.config
-        goals = self._sample_goals(e) if goals is None else goals
+        goals = sample_goals(c, e, self.generator) if goals is None else goals
         wa = torch.zeros(e, self.num_winches, dtype=torch.float64, device=self.device)
         if c.init_winch_noise > 0:
             wa = c.init_winch_noise * (2 * torch.rand(wa.shape, generator=self.generator, device=self.device,

@@ -344,11 +344,12 @@ def run_e1(config_path: str | Path, run_dir: str | Path, jobs: int = 1, log=prin
 
 
 def _built_summary(table: list, m: str) -> dict:
+    """Method ``m``'s as-built figures over E1's goals, and how many goals meet issue 11's targets."""
     return {"built_median_of_medians_mm": float(np.median([r[f"{m}_built"]["median_mm"] for r in table])),
-                   "sensed_median_of_medians_mm": float(np.median([r[f"{m}_sensed"]["median_mm"] for r in table])),
-                   "goals_meeting_build_targets": int(sum(r[f"{m}_built"]["median_mm"] <= 0.5
-                                                          and r[f"{m}_built"]["p95_mm"] <= 2.0
-                                                          and r[f"{m}_sensed"]["median_mm"] <= 1.0 for r in table))}
+            "sensed_median_of_medians_mm": float(np.median([r[f"{m}_sensed"]["median_mm"] for r in table])),
+            "goals_meeting_build_targets": int(sum(r[f"{m}_built"]["median_mm"] <= 0.5
+                                                   and r[f"{m}_built"]["p95_mm"] <= 2.0
+                                                   and r[f"{m}_sensed"]["median_mm"] <= 1.0 for r in table))}
 
 
 def _e1_report(run_dir: Path, config_path, cfg: dict, results: dict, metrics: dict, builds: int) -> None:

@@ -13,7 +13,8 @@ A new method is one new class with these members (registered in ``training.METHO
 - :meth:`design`, :meth:`policy`: the explicit design and the motor policy now;
 - :meth:`design_u`, :meth:`set_design_u`: the design in the space's unconstrained coordinates
   (the exact-model stages move it);
-- :meth:`state_dict`, :meth:`load_state_dict`: the method's part of a checkpoint.
+- :meth:`state_dict`, :meth:`load_state_dict`: the method's part of a checkpoint;
+- :meth:`metrics`: the method's own entries of the run's ``metrics.json``.
 
 :class:`FixedDesign` (the design never moves) is the smallest; ``direct.DirectMethod`` and
 ``morph.MorphMethod`` are the co-design methods.
@@ -68,6 +69,9 @@ class Method:
 
     def load_state_dict(self, data) -> None:
         pass
+
+    def metrics(self) -> dict:
+        return {}
 
 
 class FixedDesign(Method):

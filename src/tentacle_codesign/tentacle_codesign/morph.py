@@ -272,11 +272,6 @@ class MorphAgent(nn.Module):
         self._last = MorphDist(self, nobs, obs)
         return self._last
 
-    def last_outcome_mean(self) -> torch.Tensor:
-        """h_ψ(θ_J, θ_A') (B, N + 2), scaled units, of the last :meth:`dist`'s sample or
-        log-probability, with its graph."""
-        return self._last.outcome_mean
-
     def env_action(self, sample):
         return torch.cat([self._last.command, sample[:, self.m:].double()], -1)
 
@@ -403,11 +398,13 @@ class Morph:
         gen = torch.Generator().manual_seed(self.seed + 7)
         return fit_proxy(self.agent.proxy, self.design_tensors(), self.cfg, gen)
 
-    def constraint_loss(self, batch: dict, mb: torch.Tensor):
-        """α‖h − q_φ̂‖² on the minibatch's visited inputs (step 3), and its statistics."""
+    def constraint_loss(self, batch: dict, mb: torch.Tensor, dist: MorphDist):
+        """α‖h − q_φ̂‖² on the minibatch's visited inputs (step 3), and its statistics. ``dist``:
+        the minibatch's policy distribution, whose log-probability PPO has just computed (its
+        outcome mean is h on the same inputs when the task senses exactly: ``reuse_outcome``)."""
         theta, cmd, target = self.env.constraint_data()
-        if self.cfg.reuse_outcome:   # PPO computed this minibatch's log-probability just before
-            h = self.agent.last_outcome_mean()
+        if self.cfg.reuse_outcome:
+            h = dist.outcome_mean
         else:
             h = self.agent.proxy(theta[mb], cmd[mb])
         err = ((h - target[mb]) ** 2).sum(-1).mean()
@@ -487,6 +484,9 @@ class MorphMethod(Method):
 
     def load_state_dict(self, data: dict) -> None:
         self.morph.load_state_dict(data)
+
+    def metrics(self) -> dict:
+        return {"extractions": self.morph.extractions}
 
 
 __all__ = ["MorphConfig", "Morph", "MorphMethod", "MorphAgent", "Proxy", "ProxyReachEnv", "extract_design", "fit_proxy",

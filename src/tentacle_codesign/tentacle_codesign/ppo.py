@@ -158,7 +158,7 @@ class PPO:
         total_steps: planned environment steps (sets the learning-rate schedule).
         agent: an agent with :class:`Agent`'s interface (default: a new :class:`Agent`);
             MORPH passes its policy-plus-proxy agent.
-        aux_loss: optional ``aux_loss(batch, minibatch_indices) -> (loss, stats)`` added to
+        aux_loss: optional ``aux_loss(batch, minibatch_indices, dist) -> (loss, stats)`` added to
             every minibatch loss (MORPH's hardware constraint).
     """
 
@@ -277,7 +277,7 @@ class PPO:
                     v_loss = 0.5 * ((newvalue - ret) ** 2).mean()
                 loss = pg_loss - cfg.ent_coef * entropy.mean() + cfg.vf_coef * v_loss
                 if self.aux_loss is not None:
-                    aux, aux_stats = self.aux_loss(batch, mb)
+                    aux, aux_stats = self.aux_loss(batch, mb, d)
                     loss = loss + aux
                 self.optimizer.zero_grad()
                 loss.backward()

@@ -25,7 +25,7 @@ import torch
 from tentacle_model import TendonDesign
 
 from .design_space import DesignSpace, design_tensors
-from .env import ReachConfig, TentacleReachEnv, build_errors, built, rollout
+from .env import ReachConfig, build_errors, built, rollout, sample_goals
 from .floor import reach_floor
 
 
@@ -42,11 +42,12 @@ def _batch(design: dict, task: ReachConfig, batch: int, seed: int) -> tuple[dict
     init = task.init_winch_noise * (2 * torch.rand(batch, m, generator=g, dtype=torch.float64) - 1)
     init[0] = 0.0
     init = torch.maximum(init, torch.zeros_like(init))
-    if task.multi_goal:
-        goals = TentacleReachEnv(design, task, num_envs=batch, seed=int(seed) + 7).initial_state()["goal"]
-    else:
-        goals = torch.tensor(task.goal, dtype=torch.float64).expand(batch, 2)
-    return errors, goals, init
+    return errors, _goals(task, batch, int(seed) + 7), init
+
+
+def _goals(task: ReachConfig, count: int, seed: int) -> torch.Tensor:
+    """(count, 2) m: goals drawn as an environment seeded ``seed`` draws its first ones."""
+    return sample_goals(task, count, torch.Generator().manual_seed(int(seed)))
 
 
 #: Objectives of :func:`refine_policy` over a batch's final distances d (m).
@@ -101,8 +102,9 @@ def refine_policy(agent, design: TendonDesign | dict, task: ReachConfig, steps: 
         with torch.no_grad():
             now = (float(sq.mean().sqrt()), float(sq.sqrt().mean()))   # rms and mean final distance, m
         first = now if first is None else first
-        if float(objective.detach()) < best:
-            best, kept = float(objective.detach()), now
+        value = float(objective.detach())
+        if value < best:
+            best, kept = value, now
             best_state = {n: v.detach().clone() for n, v in agent.actor_mean.state_dict().items()}
             best_u = u.detach().clone() if joint else None
         if k == steps:
@@ -163,7 +165,7 @@ def build_evaluation(agent, design: TendonDesign, task: ReachConfig, builds: int
     base = design_tensors(design)
     tensors = built(base, build_errors(tolerances, base, builds, gen))
     if goals is None:
-        goals = TentacleReachEnv(design, task, num_envs=builds, seed=int(seed) + 1).initial_state()["goal"]
+        goals = _goals(task, builds, int(seed) + 1)
     start = torch.zeros(builds, design.num_winches, dtype=torch.float64)   # the rig's start state
     run_task = task if sensing is None else ReachConfig(**{**task.to_dict(), **sensing})
     noise = torch.Generator().manual_seed(int(seed) + 2) if sensing else None
@@ -218,8 +220,7 @@ def disk_evaluation(agent, design: TendonDesign, task: ReachConfig, seed: int = 
     if not task.multi_goal:
         raise ValueError("disk_evaluation: needs a goal disk (task.goal_center)")
     zero = {k: 0.0 for k in AS_BUILT}
-    draw = lambda n, s: TentacleReachEnv(design, task, num_envs=n, seed=s).initial_state()["goal"]  # noqa: E731
-    goals = draw(protocol_goals, int(seed) + 1000)
+    goals = _goals(task, protocol_goals, int(seed) + 1000)
     runs = [build_evaluation(agent, design, task, builds=protocol_goals, tolerances=zero, sensing=RIG_SENSING,
                              seed=int(seed) + 1000 + 7 * k, goals=goals, floor=False)["final_mm"]
             for k in range(int(executions))]
@@ -229,7 +230,7 @@ def disk_evaluation(agent, design: TendonDesign, task: ReachConfig, seed: int = 
                 "std_over_executions_mm": float(np.std(runs, axis=0).mean()), "floor": distance_stats(floors),
                 "per_goal": [{"goal_m": g, "mean_mm": float(d), "floor_mm": float(f)}
                              for g, d, f in zip(goals.tolist(), per_goal, floors)]}
-    fresh = draw(fresh_goals, int(seed) + 2000)
+    fresh = _goals(task, fresh_goals, int(seed) + 2000)
     exact = build_evaluation(agent, design, task, builds=fresh_goals, tolerances=zero, goals=fresh, seed=0)
     sensed = build_evaluation(agent, design, task, builds=fresh_goals, tolerances=zero, goals=fresh,
                               sensing=RIG_SENSING, seed=0, floor=False)

@@ -29,7 +29,7 @@ from tentacle_model import TendonDesign
 
 from .design_space import DesignBounds, DesignSpace, design_tensors
 from .direct import DirectConfig, DirectMethod, StagesConfig, refine_design, static_search
-from .env import ReachConfig, TentacleReachEnv, build_errors, built, paper_goal_to_base, rollout
+from .env import ReachConfig, TentacleReachEnv, paper_goal_to_base, rollout
 from .method import FixedDesign
 from .morph import MorphConfig, MorphMethod
 from .ppo import PPO, Agent, PPOConfig
@@ -402,9 +402,7 @@ class Run:
                    "steps_per_second": self.ppo.global_step / max(self.elapsed, 1e-9),
                    "design": design.to_dict(), "initial_design": self.base.to_dict(),
                    "evaluation": result, "last_evaluations": last_evaluations(self.history),
-                   "stages": self.stages, "history": self.history}
-        if self.cfg.method == "morph":
-            metrics["extractions"] = self.method.morph.extractions
+                   "stages": self.stages, "history": self.history, **self.method.metrics()}
         if self.cfg.task.multi_goal and self.cfg.fresh_eval_goals > 0:   # goals never seen, beside their floors
             metrics["disk_evaluation"] = disk_evaluation(self.policy(), design, self.cfg.task, seed=self.cfg.seed,
                                                          fresh_goals=self.cfg.fresh_eval_goals)

@@ -156,8 +156,9 @@ def test_reused_outcome_is_the_constraint_of_the_same_inputs(paper_design):
             obs, *_ = env.step(agent.env_action(sample))
         raw, actions = torch.cat(raw), torch.cat(actions)
         mb = torch.tensor([5, 0, 17, 9, 22, 3])
-        agent.dist(agent.normalize(raw[mb]), raw[mb]).log_prob(actions[mb])   # as PPO's update does first
-        loss, _ = morph.constraint_loss({}, mb)
+        d = agent.dist(agent.normalize(raw[mb]), raw[mb])
+        d.log_prob(actions[mb])   # as PPO's update does first
+        loss, _ = morph.constraint_loss({}, mb, d)
         agent.zero_grad()
         loss.backward()
         losses.append(loss.detach())
