@@ -137,3 +137,48 @@ def ros():
     harness = RosHarness()
     yield harness
     harness.close()
+
+
+# --- fixtures several packages share --------------------------------------------------------
+@pytest.fixture
+def paper_design():
+    """The paper's initial design (config/designs/paper_initial.yaml) as a TendonDesign."""
+    from tentacle_model import TendonDesign
+
+    return TendonDesign.from_yaml(REPO / "config" / "designs" / "paper_initial.yaml")
+
+
+class SdkBus:
+    """A BusEmulator and a dynamixel-sdk PortHandler/PacketHandler opened on its pty."""
+
+    def __init__(self, emulator, host_baud: int):
+        from dynamixel_sdk import PacketHandler, PortHandler
+
+        self.emu = emulator
+        self.port_path = emulator.open()
+        self.port = PortHandler(self.port_path)
+        assert self.port.openPort() and self.port.setBaudRate(host_baud)
+        self.ph = PacketHandler(2.0)
+
+    def close(self):
+        if self.port.is_open:
+            self.port.closePort()
+        self.emu.close()
+
+
+@pytest.fixture
+def sdk_bus():
+    """``make(ids=(1, 2), baudrate=1_000_000, host_baud=None, **emulator_kwargs)``: an emulated
+    bus (tentacle_sim) on a real pty with the real dynamixel-sdk opened on it; closed at teardown."""
+    from tentacle_sim.emulator import BusEmulator
+
+    opened = []
+
+    def make(ids=(1, 2), baudrate=1_000_000, host_baud=None, **kwargs):
+        bus = SdkBus(BusEmulator(ids, baudrate=baudrate, **kwargs), host_baud or baudrate)
+        opened.append(bus)
+        return bus
+
+    yield make
+    for bus in opened:
+        bus.close()

@@ -33,7 +33,7 @@ from tentacle_driver.driver_core import ControlLoop, DriverCore
 REPO = Path(__file__).resolve().parents[1]
 EMULATOR = """
 import os, sys, time
-from tentacle_driver.emulator import BusEmulator
+from tentacle_sim.emulator import BusEmulator
 baud, link = int(sys.argv[1]), sys.argv[2]
 with BusEmulator((1, 2), baudrate=baud) as emu:
     os.symlink(emu.port, link)

@@ -91,7 +91,7 @@ def analyse(topics: dict) -> dict:
 
 def frame_costs(frames: int = 50) -> tuple[float, float]:
     from tentacle_vision.estimator import estimator_from_files
-    from tentacle_vision.renderer import Renderer, scene_from_files
+    from tentacle_sim.renderer import Renderer, scene_from_files
 
     cfg = ROOT / "config"
     design = cfg / "designs" / "paper_initial.yaml"

@@ -65,7 +65,7 @@ def step_rate(policy: str, episodes: int) -> dict:
     logs = tempfile.mkdtemp(prefix="bench_policy_")
     procs = [subprocess.Popen([ros2, "run", pkg, exe, "--ros-args", "-r", f"__ns:={NS}", *args],
                               stdout=open(f"{logs}/{exe}.log", "wb"), stderr=subprocess.STDOUT, env=env, cwd=ROOT)
-             for pkg, exe, args in (("tentacle_model", "sim_node", ["-p", f"design_file:={design}",
+             for pkg, exe, args in (("tentacle_sim", "sim_node", ["-p", f"design_file:={design}",
                                                                        "-p", "publish_rate:=200.0"]),
                                     ("tentacle_policy", "policy_node", ["-p", f"policy:={policy}",
                                                                         "-p", "step_period_s:=0.01"]))]

@@ -1,6 +1,6 @@
 """The simulated tentacle across processes: command latency, achieved rate, CPU use.
 
-Starts ``ros2 run tentacle_model sim_node`` in its own process (own ROS_DOMAIN_ID,
+Starts ``ros2 run tentacle_sim sim_node`` in its own process (own ROS_DOMAIN_ID,
 localhost discovery) once per publish rate, and from this process:
 
 * rate: counts ``joint_states`` for ``--seconds`` s; the achieved rate is taken from the
@@ -39,7 +39,7 @@ from sensor_msgs.msg import JointState
 from tentacle_interfaces import contract
 from tentacle_model import TendonDesign, solve
 from tentacle_model.names import joint_names
-from tentacle_model.ros.convert import winch_command
+from tentacle_ros.convert import winch_command
 from tentacle_model.sampling import random_commands
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -126,7 +126,7 @@ def measure(rate: float, seconds: float, commands: int, seed: int, bare: bool = 
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     command = [sys.executable, "-c", BARE_TIMER, str(rate)] if bare else [
-        str(Path(sys.prefix) / "bin" / "ros2"), "run", "tentacle_model", "sim_node",
+        str(Path(sys.prefix) / "bin" / "ros2"), "run", "tentacle_sim", "sim_node",
         "--ros-args", "-r", f"__ns:={NS}", "-p", f"publish_rate:={rate}"]
     log = tempfile.TemporaryFile()
     proc = subprocess.Popen(command, env=env, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)

@@ -1,6 +1,6 @@
 """Camera joint estimator accuracy and speed on rendered 640x480 frames.
 
-Frames of the default emulated rig (tentacle_vision.renderer: camera 0.6 m above the
+Frames of the default emulated rig (tentacle_sim.renderer: camera 0.6 m above the
 table, fx 600 px, 30 mm AprilTag 36h11 tags, lighting gradient, blur 0.6 px, noise 2
 grey levels), at joint angles drawn uniformly within the joint limits (±π/2) among those
 where every tag is in the frame; estimated with the shipped calibration
@@ -30,7 +30,7 @@ from tentacle_model import TendonDesign, end_effector
 from tentacle_vision import geometry as g
 from tentacle_vision.estimator import JointEstimator
 from tentacle_vision.layout import TagCalibration, TagLayout
-from tentacle_vision.renderer import Renderer, Scene, default_camera
+from tentacle_sim.renderer import Renderer, Scene, default_camera
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -11,8 +11,10 @@
 
   <!-- the packages whose nodes the graphs start -->
   <exec_depend>tentacle_model</exec_depend>
+  <exec_depend>tentacle_ros</exec_depend>
   <exec_depend>tentacle_driver</exec_depend>
   <exec_depend>tentacle_vision</exec_depend>
+  <exec_depend>tentacle_sim</exec_depend>
   <exec_depend>tentacle_policy</exec_depend>
   <!-- the experiment command (tentacle_bringup.experiment): StartEpisode, Episode -->
   <exec_depend>tentacle_interfaces</exec_depend>
@@ -26,7 +28,7 @@
   <exec_depend>launch_ros</exec_depend>
 
   <test_depend>rcl_interfaces</test_depend>  <!-- test_param_descriptors reads the descriptors -->
-  <test_depend>python3-opencv</test_depend>  <!-- test_docs renders a board through tentacle_vision -->
+  <test_depend>python3-opencv</test_depend>  <!-- test_docs renders a board through tentacle_sim -->
   <test_depend>python3-pytest</test_depend>
   <!-- the tests talk to the graphs they start -->
   <test_depend>sensor_msgs</test_depend>

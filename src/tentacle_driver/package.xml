@@ -4,12 +4,12 @@
   <name>tentacle_driver</name>
   <version>0.1.0</version>
   <description>Driver for the rig's Dynamixel XM430 winch servos over Protocol 2.0 (dynamixel-sdk),
-    with safety rules and diagnostics, and a byte-exact Protocol 2.0 servo-bus emulator on a
-    pseudo-terminal for dry runs and tests.</description>
+    with safety rules and diagnostics (its emulated bus for dry runs and tests is tentacle_sim's).</description>
   <maintainer email="maintainers@users.noreply.tentamorphros.example">TentaMorph-ROS maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>tentacle_model</exec_depend>
+  <exec_depend>tentacle_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-serial</exec_depend>
@@ -25,6 +25,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- test stand-ins: tentacle_sim (the tests drive this package against the stand-ins, which
+       exec-depend on it: a test_depend would be a cycle) -->
 
   <export>
     <build_type>ament_python</build_type>

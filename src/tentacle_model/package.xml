@@ -12,17 +12,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- the ROS side (sim_node, tentacle_model.ros: node main, topic owner, conversions, TF);
-       the pure model imports none of these -->
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>tentacle_interfaces</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>visualization_msgs</exec_depend>
-  <exec_depend>tf2_msgs</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
+  <!-- paths.py reads the ament index (lazily) to find shipped files; the model imports no
+       rclpy and no message package (the nodes live in tentacle_sim and tentacle_ros) -->
   <exec_depend>ament_index_python</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -25,7 +25,6 @@ setup(
     entry_points={
         'console_scripts': [
             'tentacle-model = tentacle_model.cli:main',
-            'sim_node = tentacle_model.sim_node:main',
         ],
     },
 )

@@ -9,6 +9,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>tentacle_model</exec_depend>
+  <exec_depend>tentacle_ros</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
@@ -29,7 +30,7 @@
 
   <test_depend>python3-pytest</test_depend>
   <!-- test_identify drives the emulated rig -->
-  <test_depend>tentacle_driver</test_depend>
+  <test_depend>tentacle_sim</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -4,12 +4,13 @@
   <name>tentacle_vision</name>
   <version>0.1.0</version>
   <description>Overhead-camera joint estimator of the TentaMorph chain: AprilTag/ArUco detection
-    to joint_states and end_effector, camera and tag calibration, and a renderer of the chain
-    as the camera sees it (for tests and the emulated rig).</description>
+    to joint_states and end_effector, camera and tag calibration (the rendered camera of the
+    tests and the emulated rig is tentacle_sim's).</description>
   <maintainer email="maintainers@users.noreply.tentamorphros.example">TentaMorph-ROS maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>tentacle_model</exec_depend>
+  <exec_depend>tentacle_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <!-- cv2.aruco.ArucoDetector: OpenCV >= 4.7 (pip opencv-python-headless where the distro's is older) -->
@@ -25,6 +26,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- test stand-ins: tentacle_sim (the tests drive this package against the stand-ins, which
+       exec-depend on it: a test_depend would be a cycle) -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -21,14 +21,12 @@ setup(
     maintainer='TentaMorph-ROS maintainers',
     maintainer_email='maintainers@users.noreply.tentamorphros.example',
     description='Overhead-camera joint estimator of the TentaMorph chain (AprilTag/ArUco), '
-                'its calibration and a renderer of the chain as the camera sees it',
+                'and its calibration',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'joint_estimator = tentacle_vision.estimator_node:main',
-            'render_publisher = tentacle_vision.render_node:main',
             'tentacle-vision-calibrate = tentacle_vision.calibrate_cli:main',
-            'tentacle-vision-render = tentacle_vision.render_cli:main',
         ],
     },
 )

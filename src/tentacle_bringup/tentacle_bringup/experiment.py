@@ -10,7 +10,7 @@ Before the graph starts, the run directory gets what a lab prepares on the day:
 
 - ``<policy>.yaml``: the design the policy was trained for (the rig is told it has it);
 - emulated only: ``build.yaml``, the robot as actually built (every R^F, R^A, L and l_pre
-  off by a seeded fabrication error, :func:`tentacle_driver.physical_chain.sample_build`),
+  off by a seeded fabrication error, :func:`tentacle_sim.physical_chain.sample_build`),
   which the emulated servos and the rendered camera use and no product node sees; and the
   camera's tag calibration, measured the lab's way: the camera placed over the policy's
   workspace (:func:`camera_over_workspace`), a frame of the built chain held straight,
@@ -77,7 +77,7 @@ def prepare(artifact: PolicyArtifact, graph: str, out: Path, seed: int, physical
                  "policy_node": {"policy": str(artifact.directory.resolve())}}
     if graph != "emulated":
         return overrides
-    from tentacle_driver.physical_chain import sample_build
+    from tentacle_sim.physical_chain import sample_build
     from tentacle_vision import calibrate_cli, render_cli
 
     if build_file:  # a robot built before (e.g. the one a policy was re-tuned for), not a new one

@@ -104,7 +104,7 @@ class GraphSpec:
 # Readiness lines are the last thing each node logs in its constructor (publishers,
 # subscriptions and timers exist by then).
 SIM_NODE = NodeSpec(
-    "sim_node", "tentacle_model", "sim_node",
+    "sim_node", "tentacle_sim", "sim_node",
     ready=Ready(log=r"\]: simulating \S+ \(M="),
     file_params=("publish_rate", "max_winch_speed", "angle_noise_std", "position_noise_std", "seed"))
 DRIVER_NODE = NodeSpec(
@@ -137,14 +137,14 @@ GRAPHS: dict[str, GraphSpec] = {g.name: g for g in (
         shared_params=("design_file",)),
     GraphSpec(
         "emulated", "the rig with an emulated bus (pty) and a rendered camera view of the true chain",
-        (NodeSpec("bus_emulator", "tentacle_driver", "bus_emulator",
+        (NodeSpec("bus_emulator", "tentacle_sim", "bus_emulator",
                   # the link is made before the port line is printed; the driver opens it at start
                   ready=Ready(log=r"^bus_emulator: port ", file_param="link"),
                   file_params=("config", "physical_chain"),
                   run_params={"link": RunValue("{run_dir}/bus")}),
          NodeSpec("driver_node", "tentacle_driver", "driver_node", ready=DRIVER_NODE.ready,
                   run_params={"port": Ref("bus_emulator", "link"), "config": Ref("bus_emulator", "config")}),
-         NodeSpec("render_publisher", "tentacle_vision", "render_publisher",
+         NodeSpec("render_publisher", "tentacle_sim", "render_publisher",
                   remappings=(("joint_states", "true_joint_states"),),
                   ready=Ready(log=r"\]: render_publisher: rendering "),
                   file_params=("max_rate",)),

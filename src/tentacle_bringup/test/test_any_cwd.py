@@ -137,7 +137,7 @@ def test_every_node_starts_from_another_directory(elsewhere, ros, tmp_path):
         # every node with its defaults (only what a run must say: the emulator's link, the driver's
         # port); the driver first, alone, as its bus set-up is timed
         link = cwd / "bus"
-        run("tentacle_driver", "bus_emulator", "/cwd_rig", f"link:={link}")
+        run("tentacle_sim", "bus_emulator", "/cwd_rig", f"link:={link}")
         ros.wait_for(link.exists, 30, "the emulator's pty link")
         driver = run("tentacle_driver", "driver_node", "/cwd_rig", f"port:={link}", "config:=rig.yaml")
         node = ros.node
@@ -159,8 +159,8 @@ def test_every_node_starts_from_another_directory(elsewhere, ros, tmp_path):
         assert max(abs(a - b) for a, b in zip(reading.position, expected)) < 2e-3, reading.position
         assert f"zero offsets [-512, -1024] ticks from {homing}" in driver.output()
 
-        run("tentacle_model", "sim_node", "/cwd_sim")
-        run("tentacle_vision", "render_publisher", "/cwd_cam")
+        run("tentacle_sim", "sim_node", "/cwd_sim")
+        run("tentacle_sim", "render_publisher", "/cwd_cam")
         run("tentacle_vision", "joint_estimator", "/cwd_cam")
         run("tentacle_policy", "policy_node", "/cwd_pol")
         run("tentacle_policy", "recorder", "/cwd_pol")

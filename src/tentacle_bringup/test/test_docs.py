@@ -42,14 +42,14 @@ COMMANDS = {
     "tentacle-model plot": "src/tentacle_model/test/test_baseline_plots_cli.py::test_cli_plot_writes_three_pngs",
     "tentacle-model manifold-error": "src/tentacle_model/test/test_baseline_plots_cli.py::test_cli_manifold_error",
     "tentacle-model urdf": "src/tentacle_model/test/test_tf_urdf.py::test_cli_writes_the_urdf_to_a_file_or_stdout",
-    "ros2 run tentacle_model sim_node":
-        "src/tentacle_model/test/test_sim_node.py::test_a_second_sim_in_the_namespace_is_warned_about_and_its_leaving_too",
+    "ros2 run tentacle_sim sim_node":
+        "src/tentacle_sim/test/test_sim_node.py::test_a_second_sim_in_the_namespace_is_warned_about_and_its_leaving_too",
     # tentacle_driver
-    "ros2 run tentacle_driver bus_emulator": "src/tentacle_driver/test/test_driver_node.py::test_driver_node_with_emulator",
+    "ros2 run tentacle_sim bus_emulator": "src/tentacle_driver/test/test_driver_node.py::test_driver_node_with_emulator",
     "ros2 run tentacle_driver driver_node":
         "src/tentacle_driver/test/test_lifecycle_driver.py::test_lifecycle_states_on_the_servos",
     "emulation-build build":
-        "src/tentacle_driver/test/test_physical_chain.py::test_build_command_writes_the_build_with_its_provenance",
+        "src/tentacle_sim/test/test_physical_chain.py::test_build_command_writes_the_build_with_its_provenance",
     # tentacle_vision
     "ros2 run tentacle_vision joint_estimator": "src/tentacle_vision/test/test_nodes.py::test_video_file_end_to_end",
     "tentacle-vision-render board": "src/tentacle_bringup/test/test_docs.py::test_render_board_writes_the_board",

@@ -40,6 +40,11 @@ ROS_PACKAGES = {"rclpy", "launch", "launch_ros", "ament_index_python", "builtin_
 #: Import name -> PyPI package, for the Python packages that have no rosdep key.
 PIP_ONLY = {"mcap": "mcap", "rosbags": "rosbags", "cma": "cma", "ray": "ray", "gymnasium": "gymnasium"}
 PIP_COMMENT = re.compile(r"^\s*pip:\s*([A-Za-z0-9_.\-]+)")
+#: A product package's tests run against the hardware stand-ins, which exec-depend on that very
+#: package; a test_depend would be a cycle (colcon orders test_depends too), so the tests declare
+#: them by a comment ``<!-- test stand-ins: tentacle_sim -->``: only this name is accepted that way.
+STAND_INS = "tentacle_sim"
+STAND_IN_COMMENT = re.compile(r"^\s*test stand-ins:\s*([A-Za-z0-9_]+)")
 
 
 def manifest(path: Path) -> dict:
@@ -48,8 +53,10 @@ def manifest(path: Path) -> dict:
     root = ET.parse(path, parser=ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))).getroot()
     keys = lambda *tags: {e.text.strip() for t in tags for e in root.iter(t)}  # noqa: E731
     pip = {m.group(1) for c in root.iter(ET.Comment) if (m := PIP_COMMENT.match(c.text or ""))}
+    stand_ins = {m.group(1) for c in root.iter(ET.Comment) if (m := STAND_IN_COMMENT.match(c.text or ""))}
     return {"name": root.findtext("name").strip(), "run": keys("exec_depend", "depend"),
-            "test": keys("test_depend"), "pip": pip}
+            "test": keys("test_depend") | (stand_ins & {STAND_INS}), "pip": pip,
+            "stand_ins": stand_ins}
 
 
 def imported_names(path: Path) -> set[str]:
@@ -68,6 +75,8 @@ def undeclared(package_dir: Path, workspace: set[str]) -> list[str]:
     m = manifest(package_dir / "package.xml")
     problems = [f"{m['name']}: package.xml: <!-- pip: {name} --> is not a pip-only package (those: "
                 f"{sorted(PIP_ONLY.values())}); declare its rosdep key" for name in sorted(m["pip"] - set(PIP_ONLY.values()))]
+    problems += [f"{m['name']}: package.xml: <!-- test stand-ins: {name} --> names no stand-in package (that is "
+                 f"{STAND_INS} alone); declare a test_depend" for name in sorted(m["stand_ins"] - {STAND_INS})]
     for path in sorted(package_dir.rglob("*.py")):
         rel = path.relative_to(package_dir)
         if rel.name == "setup.py" or "__pycache__" in rel.parts:

@@ -28,12 +28,12 @@ RCLPY_PARAMETERS = {"use_sim_time", "start_type_description_service"}
 def _nodes(tmp_path: Path) -> dict:
     """node name -> (package, executable, {parameter: value set by the params file})."""
     return {
-        "sim_node": ("tentacle_model", "sim_node", {"publish_rate": 50.0}),
-        "bus_emulator": ("tentacle_driver", "bus_emulator", {"link": str(tmp_path / "bus"), "truth_rate_hz": 20.0}),
+        "sim_node": ("tentacle_sim", "sim_node", {"publish_rate": 50.0}),
+        "bus_emulator": ("tentacle_sim", "bus_emulator", {"link": str(tmp_path / "bus"), "truth_rate_hz": 20.0}),
         "driver_node": ("tentacle_driver", "driver_node", {"autostart": False, "port": str(tmp_path / "no_port"),
                                                            "diagnostics_period_s": 2.0}),
         "joint_estimator": ("tentacle_vision", "joint_estimator", {"frame_id": "camera_test"}),
-        "render_publisher": ("tentacle_vision", "render_publisher", {"max_rate": 5.0}),
+        "render_publisher": ("tentacle_sim", "render_publisher", {"max_rate": 5.0}),
         "policy_node": ("tentacle_policy", "policy_node", {"episode_timeout_s": 60.0}),
         "recorder": ("tentacle_policy", "recorder", {"output_dir": str(tmp_path / "bags"), "flush_period": 0.5}),
     }

@@ -159,8 +159,13 @@ def test_build_evaluation_without_tolerances_is_the_exact_rollout(paper_design):
     out = build_evaluation(agent, paper_design, task, builds=20, tolerances=zero, seed=0)
     exact = rollout(design_tensors(paper_design), task, lambda o: agent(o).double(),
                     torch.tensor([task.goal], dtype=torch.float64))["final_distance"].item() * 1e3
-    assert out["median_mm"] == pytest.approx(exact, abs=1e-9) and out["p95_mm"] == pytest.approx(exact, abs=1e-9)
-    assert out["floor"]["max_mm"] <= out["median_mm"] + 1e-9   # no policy beats the floor
+    # The same maths on two paths: the float32 policy runs on a batch of 20 builds here and of 1
+    # there, and BLAS may block the two products differently, so the actions agree to float32
+    # round-off (~1e-7 rad at |a| <= 1); through the chain's lever (< 0.4 m) and 5 steps that is
+    # < 1e-4 mm. Measured: 1.8e-8 mm on one machine, 0 on another.
+    tol_mm = 1e-4
+    assert out["median_mm"] == pytest.approx(exact, abs=tol_mm) and out["p95_mm"] == pytest.approx(exact, abs=tol_mm)
+    assert out["floor"]["max_mm"] <= out["median_mm"] + tol_mm   # no policy beats the floor
     noisy = build_evaluation(agent, paper_design, task, builds=20, tolerances=zero, sensing=RIG_SENSING, floor=False)
     assert noisy["p95_mm"] > noisy["median_mm"] - 1e-12 and noisy["max_mm"] != noisy["median_mm"]
 

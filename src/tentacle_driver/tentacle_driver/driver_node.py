@@ -67,9 +67,9 @@ from tentacle_interfaces.msg import TendonDesign as TendonDesignMsg
 from tentacle_model import DesignError, TendonDesign
 from tentacle_interfaces.contract import qos_profile
 from tentacle_model.commands import CommandError
-from tentacle_model.ros.node_main import spin_node
-from tentacle_model.ros.params import ParameterError, declare
-from tentacle_model.ros.convert import design_to_msg
+from tentacle_ros.node_main import spin_node
+from tentacle_ros.params import ParameterError, declare
+from tentacle_ros.convert import design_to_msg
 
 from . import config as driver_config
 from .driver_core import ControlLoop, DriverCore, DriverError

@@ -22,7 +22,7 @@ import pytest
 from tentacle_driver import config as driver_config
 from tentacle_driver import control_table as ct
 from tentacle_driver.driver_core import ERROR, OK, ControlLoop
-from tentacle_driver.emulator import BusEmulator
+from tentacle_sim.emulator import BusEmulator
 
 REPO = Path(__file__).resolve().parents[3]
 NAMES = ["winch_1", "winch_2"]
@@ -84,6 +84,12 @@ class LinkedBus:
 
 
 @pytest.fixture
+
+def kill_seed(default: int) -> int:
+    """The seed of a test's random kill moments: fixed, so a failure replays; another one is
+    tried with TENTAMORPH_KILL_SEED=N (the seed is printed with the timings)."""
+    return int(os.environ.get("TENTAMORPH_KILL_SEED", default))
+
 def linked(tmp_path, rig_core):
     made = []
 
@@ -318,7 +324,7 @@ def test_recovers_from_kills_at_random_moments_of_the_running_loop(linked):
 
     loop = ControlLoop(core, on_cycle)
     loop.start()
-    seed = random.randrange(1 << 30)
+    seed = kill_seed(11)
     rng = random.Random(seed)
     times = []
     try:
@@ -389,7 +395,7 @@ class Graph:
         self.recoveries = 0
 
     def start_emulator(self):
-        self.emulator = self.launch("tentacle_driver", "bus_emulator", "--ros-args", "-r", f"__ns:={NS}",
+        self.emulator = self.launch("tentacle_sim", "bus_emulator", "--ros-args", "-r", f"__ns:={NS}",
                                     "-p", f"config:={self.cfg}", "-p", f"link:={self.link}", *self.emulator_args)
         return self.emulator
 
@@ -485,7 +491,7 @@ def _report(capsys, text):
 
 def test_driver_node_recovers_from_emulator_killed_and_restarted(launch, ros, tmp_path, capsys):
     graph = Graph(launch, ros, tmp_path)
-    seed = random.randrange(1 << 30)
+    seed = kill_seed(12)
     rng = random.Random(seed)
     times = []
     for k in range(5):
@@ -502,7 +508,7 @@ def test_driver_node_recovers_when_the_pty_vanishes_mid_read(launch, ros, tmp_pa
     """Late replies keep the driver waiting in its read most of each cycle when the emulator is killed."""
     graph = Graph(launch, ros, tmp_path, latency_ms=16,  # reply timeout 34 ms
                   emulator_args=["-p", "faults:=['late 1 0.012', 'late 2 0.012']"])
-    seed = random.randrange(1 << 30)
+    seed = kill_seed(13)
     rng = random.Random(seed)
     times = [graph.kill_and_restart(rng, meanwhile=(-0.7, 0.9), target=(0.2, -0.2 * (-1) ** k)) for k in range(3)]
     reasons = re.findall(r"port lost at \S+: port error: ([^;]*);", graph.driver.output())

@@ -9,9 +9,9 @@ import pytest
 from tentacle_driver import config as driver_config
 from tentacle_driver import control_table as ct
 from tentacle_driver.driver_core import ERROR, OK, WARN, DriverError
-from tentacle_driver.emulator import BusEmulator
+from tentacle_sim.emulator import BusEmulator
 from tentacle_model.commands import CommandError
-from tentacle_driver.tendon_load import TendonLoad
+from tentacle_sim.tendon_load import TendonLoad
 
 REPO = Path(__file__).resolve().parents[3]
 NAMES = ["winch_1", "winch_2"]

@@ -1,4 +1,4 @@
-"""End to end: `ros2 run tentacle_driver bus_emulator` + `driver_node` in the graph, real processes."""
+"""End to end: `ros2 run tentacle_sim bus_emulator` + `driver_node` in the graph, real processes."""
 import math
 import os
 import time
@@ -23,7 +23,7 @@ def test_driver_node_with_emulator(launch, ros, tmp_path, monkeypatch):
     driver_config.save_zero_offsets(cfg_path, [300, 5000])
     cfg_text = cfg_path.read_text()
     link = tmp_path / "bus"
-    emulator = launch("tentacle_driver", "bus_emulator", "--ros-args", "-r", f"__ns:={NS}",
+    emulator = launch("tentacle_sim", "bus_emulator", "--ros-args", "-r", f"__ns:={NS}",
                       "-p", f"config:={cfg_path}", "-p", f"link:={link}")
     ros.wait_for(lambda: link.exists(), 20, "the emulator's pty link")
     assert "bus_emulator: port /dev/pts/" in emulator.output()

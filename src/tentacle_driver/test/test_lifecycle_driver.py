@@ -19,7 +19,7 @@ from lifecycle_msgs.srv import ChangeState, GetState
 from sensor_msgs.msg import JointState
 
 from tentacle_driver import config as driver_config
-from tentacle_driver.emulator import BusEmulator
+from tentacle_sim.emulator import BusEmulator
 from tentacle_interfaces.contract import qos_profile
 
 REPO = Path(__file__).resolve().parents[3]

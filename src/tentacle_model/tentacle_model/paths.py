@@ -34,7 +34,7 @@ from typing import Callable
 DESIGNS = ("tentacle_model", "config/designs")
 POLICIES = ("tentacle_policy", "config/policies")
 DRIVER = ("tentacle_driver", "config/driver")
-EMULATION = ("tentacle_driver", "config/emulation")
+EMULATION = ("tentacle_sim", "config/emulation")
 VISION = ("tentacle_vision", "config/vision")
 
 SESSION_KINDS = ("bags", "runs")  # written under the working directory

@@ -1,5 +1,5 @@
-"""The model with no ROS at all: every core module imports, a solve, the simulated chain and the
-``tentacle-model`` command line run, in a Python process in which rclpy and every ROS message
+"""The model with no ROS at all: every module imports, a solve, the simulated chain (tentacle_sim's
+pure core) and the ``tentacle-model`` command line run, in a Python process in which rclpy and every ROS message
 package cannot be imported (a meta-path finder refuses them, as on a machine without ROS)."""
 from __future__ import annotations
 
@@ -15,9 +15,6 @@ DESIGN = Path(__file__).resolve().parents[3] / "config" / "designs" / "paper_ini
 BLOCKED = ("rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "visualization_msgs", "rcl_interfaces",
            "tentacle_interfaces", "builtin_interfaces", "ament_index_python", "diagnostic_msgs",
            "std_srvs", "lifecycle_msgs", "tf2_msgs", "rosidl_runtime_py", "rpyutils")
-#: The ROS side of tentacle_model (node and glue modules). Everything else is core, so a new
-#: module must import without ROS unless it is added here.
-ROS_SIDE = ("tentacle_model.sim_node", "tentacle_model.ros")
 
 BLOCKER = textwrap.dedent(f"""
     import importlib.abc, sys
@@ -44,7 +41,7 @@ def test_the_blocker_blocks_ros_and_the_ros_side():
     # Without this the other tests could pass with ROS imported: the guard must itself fail.
     done = run_without_ros(f"""
         import importlib
-        for name in ("rclpy", "tentacle_interfaces.msg", "sensor_msgs.msg", "tentacle_model.sim_node"):
+        for name in ("rclpy", "tentacle_interfaces.msg", "sensor_msgs.msg", "tentacle_sim.sim_node"):
             try:
                 importlib.import_module(name)
             except ImportError as exc:
@@ -54,7 +51,7 @@ def test_the_blocker_blocks_ros_and_the_ros_side():
     """)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split("\n")[:4] == ["blocked rclpy", "blocked tentacle_interfaces.msg",
-                                           "blocked sensor_msgs.msg", "blocked tentacle_model.sim_node"]
+                                           "blocked sensor_msgs.msg", "blocked tentacle_sim.sim_node"]
 
 
 def test_every_core_module_imports_without_ros():
@@ -62,9 +59,8 @@ def test_every_core_module_imports_without_ros():
         import importlib, pkgutil, sys
         import tentacle_model
 
-        ros_side = {ROS_SIDE!r}
-        core = [m.name for m in pkgutil.walk_packages(tentacle_model.__path__, "tentacle_model.")
-                if not any(m.name == r or m.name.startswith(r + ".") for r in ros_side)]
+        # every module: tentacle_model has no ROS side (nodes live in tentacle_sim / tentacle_ros)
+        core = [m.name for m in pkgutil.walk_packages(tentacle_model.__path__, "tentacle_model.")]
         for name in core:
             importlib.import_module(name)
         leaked = sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED)
@@ -75,9 +71,8 @@ def test_every_core_module_imports_without_ros():
     core, leaked = done.stdout.strip().split("\n")
     names = set(core.split())
     # The walk found the package's modules (a broken walk would import nothing and pass).
-    assert {"tentacle_model.design", "tentacle_model.equilibrium", "tentacle_model.sim_chain",
+    assert {"tentacle_model.design", "tentacle_model.equilibrium", "tentacle_model.paths",
             "tentacle_model.commands", "tentacle_model.names", "tentacle_model.cli"} <= names
-    assert not names & {"tentacle_model.sim_node", "tentacle_model.ros.convert"}
     assert leaked == "leaked: []"
 
 
@@ -87,7 +82,7 @@ def test_solve_and_the_simulated_chain_without_ros():
         import numpy as np
         from tentacle_model import TendonDesign, solve
         from tentacle_model.commands import CommandError
-        from tentacle_model.sim_chain import SimTentacle
+        from tentacle_sim.sim_chain import SimTentacle
 
         design = TendonDesign.from_yaml({str(DESIGN)!r})
         eq = solve(design, np.array([1.0, 2.0]))

@@ -1,7 +1,7 @@
 """Reading recorded bags for the replay analysis: per-topic time series, designs, episode events.
 
 Pure: numpy, rosbags, mcap and tentacle_model (a design topic's messages are checked with
-``tentacle_model.ros.convert.design_from_msg``, which imports the ROS message classes);
+``tentacle_ros.convert.design_from_msg``, which imports the ROS message classes);
 no rclpy. The bags are read with an
 independent reader, ``rosbags.highlevel.AnyReader``, whose message types are rebuilt from
 the schemas in the bag itself, so the analysis checks what was written, not what our own
@@ -257,7 +257,7 @@ def _read_designs(path, read_path, topics, messages, origin, notes) -> list[tupl
             designs.append(((t_ns - origin) / 1e9, d, f"metadata record 'design' ({record.get('name', '')!r})"))
     if not designs and messages.get("design"):
         # ros_convert imports the ROS message classes (not rclpy); it only reads the fields
-        from tentacle_model.ros.convert import design_from_msg
+        from tentacle_ros.convert import design_from_msg
 
         for log_time, msg in messages["design"]:
             try:

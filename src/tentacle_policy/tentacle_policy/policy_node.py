@@ -52,9 +52,9 @@ from tentacle_interfaces import contract
 from tentacle_model.frames import BASE_FRAME
 from tentacle_model import DesignError
 from tentacle_model.names import joint_names, winch_names
-from tentacle_model.ros.node_main import spin_node
-from tentacle_model.ros.params import ParameterError, declare
-from tentacle_model.ros.convert import design_from_msg, winch_command
+from tentacle_ros.node_main import spin_node
+from tentacle_ros.params import ParameterError, declare
+from tentacle_ros.convert import design_from_msg, winch_command
 
 from .artifact import ArtifactError, PolicyArtifact
 from .excitation import excitation_id, excitation_plan

@@ -68,8 +68,8 @@ import yaml
 
 from tentacle_interfaces import contract
 from tentacle_model.paths import user_output_dir
-from tentacle_model.ros.convert import design_from_msg
-from tentacle_model.ros.params import declare
+from tentacle_ros.convert import design_from_msg
+from tentacle_ros.params import declare
 from tentacle_policy import ros2msg
 from tentacle_policy.bag_dir import BagDirWriter, check_bag_name, ros_distro
 from tentacle_policy.mcap_writer import LIBRARY, QueuedBagWriter

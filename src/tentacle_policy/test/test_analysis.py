@@ -411,10 +411,10 @@ def test_a_recorded_sim_rollout_shows_the_sims_noise(ros, launch, tmp_path, desi
     from sensor_msgs.msg import JointState
     from tentacle_interfaces.msg import Episode
 
-    from tentacle_model.ros.convert import winch_command
+    from tentacle_ros.convert import winch_command
 
     sigma = 0.002
-    sim = launch("tentacle_model", "sim_node", "--ros-args", "-r", f"__ns:={NS}", "-p", f"angle_noise_std:={sigma}",
+    sim = launch("tentacle_sim", "sim_node", "--ros-args", "-r", f"__ns:={NS}", "-p", f"angle_noise_std:={sigma}",
                  "-p", "publish_rate:=100.0", "-p", "seed:=3")
     recorder = launch("tentacle_policy", "recorder", "--ros-args", "-r", f"__ns:={NS}",
                       "-p", f"output_dir:={tmp_path}", "-p", "bag_name:=sim")

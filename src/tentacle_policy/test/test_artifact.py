@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tentacle_model import TendonDesign, end_effector, solve
-from tentacle_model.sim_chain import SimTentacle
+from tentacle_sim.sim_chain import SimTentacle
 from tentacle_policy.artifact import ArtifactError, PolicyArtifact
 from tentacle_policy.runtime import ABORTED, REACHED, Episode, Inputs, Settle, StepTiming
 

@@ -133,7 +133,7 @@ def test_the_winch_radius_gauge_is_reported_as_not_identifiable():
 
 
 def test_physical_chain_data_degrade_gracefully_and_the_hysteresis_floor_says_why():
-    from tentacle_driver.physical_chain import NonIdealities, PhysicalChain
+    from tentacle_sim.physical_chain import NonIdealities, PhysicalChain
 
     build = _build()
     chain = PhysicalChain(build, NonIdealities.from_yaml(REPO / "config" / "emulation" / "physical_chain.yaml"))

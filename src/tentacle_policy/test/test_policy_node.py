@@ -89,7 +89,7 @@ def start_policy(launch, policy, *params):
 
 
 def start_sim(launch, design):
-    return launch("tentacle_model", "sim_node", "--ros-args", "-r", f"__ns:={NS}", "-p",
+    return launch("tentacle_sim", "sim_node", "--ros-args", "-r", f"__ns:={NS}", "-p",
                   f"design_file:=config/designs/{design}.yaml", "-p", "publish_rate:=200.0")
 
 
@@ -154,8 +154,8 @@ class Plant:
         from sensor_msgs.msg import JointState
         from geometry_msgs.msg import PointStamped
         from tentacle_interfaces.msg import TendonDesign
-        from tentacle_model.ros.convert import design_to_msg
-        from tentacle_model.sim_chain import SimTentacle
+        from tentacle_ros.convert import design_to_msg
+        from tentacle_sim.sim_chain import SimTentacle
 
         node = ros.node
         self.sim, self.node = SimTentacle(design), node

@@ -96,7 +96,7 @@ def test_records_every_message_exactly_and_stops_cleanly_on_sigint(ros, launch, 
     from tentacle_interfaces.msg import Episode, TendonDesign as TendonDesignMsg
     from visualization_msgs.msg import Marker, MarkerArray
 
-    from tentacle_model.ros.convert import design_to_msg
+    from tentacle_ros.convert import design_to_msg
 
     types = {"joint_states": JointState, "end_effector": PointStamped, "markers": MarkerArray,
              "goal": PointStamped, "design": TendonDesignMsg, "episode": Episode}
@@ -284,7 +284,7 @@ def test_sigterm_under_steady_traffic_stops_at_once_and_records_up_to_the_signal
     what came before it on disk (a finished file)."""
     from sensor_msgs.msg import JointState
 
-    sim = launch("tentacle_model", "sim_node", "--ros-args", "-r", "__ns:=/tentacle", "-p", "publish_rate:=100.0")
+    sim = launch("tentacle_sim", "sim_node", "--ros-args", "-r", "__ns:=/tentacle", "-p", "publish_rate:=100.0")
     seen = []
     ros.node.create_subscription(JointState, "/tentacle/joint_states", lambda m: seen.append(m),
                                  contract.qos_profile("joint_states"))

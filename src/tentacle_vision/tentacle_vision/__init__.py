@@ -2,9 +2,9 @@
 
 Pure modules (no ROS): camera (intrinsics, camera_info YAML), layout (tag map and its
 calibration), geometry, detector (ArUco + edge-refined corners), estimator (frames to θ_J
-and the end effector), renderer (the chain as the camera sees it), calibration, sources
-(camera, video, image folder), trajectory. ROS shells: estimator_node (joint_estimator),
-render_node (render_publisher), images (sensor_msgs/Image conversion).
+and the end effector), calibration, sources (camera, video, image folder). ROS shells:
+estimator_node (joint_estimator), images (sensor_msgs/Image conversion). The rendered camera
+that stands in for the real one is :mod:`tentacle_sim.renderer`.
 """
 from .camera import CameraError, CameraModel
 from .estimator import Estimate, JointEstimator

@@ -22,7 +22,7 @@ joint_states or end_effector in this namespace is a log warning naming it and a 
 Frames: each published estimate also goes to ``/tf`` (base -> link_1 .. link_N -> tip at the
 estimated angles, stamped like joint_states), the design's URDF is latched on
 ``robot_description`` and the calibrated camera pose on ``/tf_static`` (base ->
-``camera_optical_frame``, from ``calibration_file``); see :mod:`tentacle_model.ros.chain_tf`.
+``camera_optical_frame``, from ``calibration_file``); see :mod:`tentacle_ros.chain_tf`.
 
 Parameters (defaults): source (topic), device (0), path (''), frame_rate (30.0 Hz,
 playback pace of files; 0 = as fast as processed), wait_for_subscribers (0: before the
@@ -55,11 +55,11 @@ from tentacle_interfaces import contract
 from tentacle_model import forward_kinematics
 from tentacle_model.frames import BASE_FRAME, CAMERA_OPTICAL_FRAME, inverse_transform
 from tentacle_model.names import joint_names
-from tentacle_model.ros.node_main import DropLog, all_finite, spin_node
-from tentacle_model.ros.params import declare
+from tentacle_ros.node_main import DropLog, all_finite, spin_node
+from tentacle_ros.params import declare
 from tentacle_model.paths import DESIGNS, VISION, resolve_inputs
-from tentacle_model.ros.chain_tf import ChainTf, static_publisher, transform
-from tentacle_model.ros.topic_owner import TopicOwner
+from tentacle_ros.chain_tf import ChainTf, static_publisher, transform
+from tentacle_ros.topic_owner import TopicOwner
 
 from .camera import CameraModel
 from .estimator import IMPLAUSIBLE, MISSING, Estimate, estimator_from_files

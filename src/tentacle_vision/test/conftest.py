@@ -6,7 +6,7 @@ import pytest
 
 from tentacle_model import TendonDesign
 from tentacle_vision.layout import TagLayout
-from tentacle_vision.renderer import Renderer, Scene, default_camera
+from tentacle_sim.renderer import Renderer, Scene, default_camera
 
 REPO = Path(__file__).resolve().parents[3]
 CONFIG = REPO / "config" / "vision"

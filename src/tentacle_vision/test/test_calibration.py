@@ -14,8 +14,8 @@ from tentacle_vision.calibration import (BoardSpec, CalibrationError, calibrate_
 from tentacle_vision.camera import CameraModel
 from tentacle_vision.estimator import JointEstimator
 from tentacle_vision.layout import TagCalibration
-from tentacle_vision.render_cli import board_views
-from tentacle_vision.renderer import Renderer
+from tentacle_sim.render_cli import board_views
+from tentacle_sim.renderer import Renderer
 
 
 def test_intrinsics_recovered_from_rendered_charuco_views(config_dir):

@@ -108,7 +108,7 @@ def test_broken_files_are_one_line_naming_the_file(tmp_path, text, problem):
 
 @pytest.mark.parametrize("which", ["camera_file", "tags_file", "design_file"])
 def test_render_publisher_files_are_one_line_naming_the_file(tmp_path, which):
-    from tentacle_vision.renderer import scene_from_files
+    from tentacle_sim.renderer import scene_from_files
 
     files = {"camera_file": CONFIG / "camera_info.yaml", "tags_file": CONFIG / "tags.yaml",
              "design_file": CONFIG.parents[1] / "config" / "designs" / "paper_initial.yaml"}
@@ -122,7 +122,7 @@ def test_render_publisher_files_are_one_line_naming_the_file(tmp_path, which):
 
 
 def test_trajectory_file_that_is_not_text(tmp_path):
-    from tentacle_vision.trajectory import TrajectoryError, load_trajectory
+    from tentacle_sim.trajectory import TrajectoryError, load_trajectory
 
     path = tmp_path / "t.csv"
     path.write_bytes(b"t,joint_1\n\xff\xfe\n")

@@ -7,7 +7,7 @@ import pytest
 from tentacle_model import end_effector
 from tentacle_vision.estimator import IMPLAUSIBLE, MISSING, JointEstimator
 from tentacle_vision.layout import TagCalibration
-from tentacle_vision.renderer import Occluder
+from tentacle_sim.renderer import Occluder
 
 
 @pytest.fixture

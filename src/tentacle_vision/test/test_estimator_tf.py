@@ -45,7 +45,7 @@ def test_estimator_publishes_the_estimated_chain_and_the_camera(tmp_path, render
     from std_msgs.msg import String
     from tf2_msgs.msg import TFMessage
 
-    from tentacle_model.ros.chain_tf import DESCRIPTION_QOS, TF_QOS, TF_STATIC_QOS
+    from tentacle_ros.chain_tf import DESCRIPTION_QOS, TF_QOS, TF_STATIC_QOS
 
     angles = np.array([[0.0, 0.0, 0.0], [0.5, -0.4, 0.3], [-0.6, 0.2, 0.7]])
     for k, theta in enumerate(angles):

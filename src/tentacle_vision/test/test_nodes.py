@@ -15,7 +15,7 @@ from visualization_msgs.msg import MarkerArray
 from tentacle_interfaces import contract
 from tentacle_model import end_effector
 from tentacle_model.names import joint_names
-from tentacle_vision.renderer import Occluder
+from tentacle_sim.renderer import Occluder
 
 NS = ["--ros-args", "-r", "__ns:=/tentacle"]
 
@@ -90,7 +90,7 @@ def test_emulated_rig_render_publisher_to_estimator(launch, ros, design):
     (intrinsics from the camera_info topic) -> joint_states, matched to the truth by stamp."""
     truth_pub = ros.node.create_publisher(JointState, "/tentacle/truth/joint_states", contract.qos_profile("joint_states"))
     estimates = Inbox(ros, JointState, "joint_states")
-    renderer = launch("tentacle_vision", "render_publisher", *NS, "-r", "joint_states:=truth/joint_states")
+    renderer = launch("tentacle_sim", "render_publisher", *NS, "-r", "joint_states:=truth/joint_states")
     estimator = launch("tentacle_vision", "joint_estimator", *NS, "-p", "source:=topic", "-p", "camera_info_file:=''")
     ros.wait_for(lambda: truth_pub.get_subscription_count() >= 1, 15, "render_publisher subscribed to the truth")
     sent = {}

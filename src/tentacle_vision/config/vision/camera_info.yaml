@@ -1,5 +1,5 @@
 # Intrinsics of the overhead camera (ROS camera_info YAML, px). These are the emulated rig's
-# camera (tentacle_vision.renderer.default_camera: 640x480, fx = fy = 600 px, no distortion).
+# camera (tentacle_sim.renderer.default_camera: 640x480, fx = fy = 600 px, no distortion).
 # On the real rig, replace them: tentacle-vision-calibrate intrinsics --images 'captures/board_*.png'.
 image_width: 640
 image_height: 480

@@ -1,0 +1,201 @@
+"""``ros2 run tentacle_sim bus_emulator``: the rig's servo bus on a pseudo-terminal.
+
+Prints ``bus_emulator: port <path>`` once the pty is open; point the driver at it
+(``--ros-args -p port:=<path>``, or at ``link``). Settings are ROS parameters
+(``--ros-args -p name:=value``):
+
+    config (string): driver YAML whose servo IDs, model, baud rate, zero offsets,
+        directions and design are emulated (default ``config/driver/xm430_rig.yaml``; the
+        driver's homing file is not applied: the emulated servos are the hardware). Every file
+        parameter: a relative path from the working directory, then from the share directory
+        that ships it (:func:`tentacle_model.paths.resolve_input`).
+    baudrate (int): the servos' baud rate, overrides the config's (0 keeps it).
+    firmware_version (int): below 45 the servos have no Fast Sync Read (default 48).
+    load_model (bool): present current from the design's tendon tensions (default true).
+    link (string): also make this path a symlink to the pty ('' for none).
+    boot_time_s (double): silence after REBOOT (default 0.05 s).
+    faults (string[]): fault commands applied at start, e.g. ``['late 2 0.002']``.
+    seed (int): for the corruption faults.
+    design_file (string): design YAML, overrides the driver config's ``design`` ('' keeps it).
+    build_file (string): design YAML of the true build (e.g. written by ``emulation-build``);
+        '' = the design itself. Same M and N as the design.
+    physical_chain (string): non-idealities YAML (``config/emulation/physical_chain.yaml``):
+        the servos' load and the true joint angles come from a
+        :class:`~tentacle_sim.physical_chain.PhysicalChain` of the build; '' = the ideal
+        model (``tentacle_model.solve`` of the build, per bus packet, as before).
+    truth_rate_hz (double): how often the true chain is stepped from the servos' present
+        shaft angles and ``true_joint_states`` published, Hz (default 100, in (0, 1000]).
+
+Topics: ``true_joint_states`` (contract topic, sensor_msgs/JointState, joint_1..joint_N, rad,
+stamped with the time the shaft angles were read) at ``truth_rate_hz``: the physical chain's
+joint angles, or the ideal model's of the build without one. With a physical chain the
+servos' Present Current follows its winch torques (updated at the same rate; the bus thread
+reads the latest under the bus lock). The chain is stepped in a child process
+(:mod:`tentacle_sim.chain_process`), one step behind the servos at most, so that its
+solver never delays a servo's reply. Emulation only: no product node uses it.
+
+Faults on command: publish a fault command (std_msgs/String) to ``~/fault``, e.g.
+``offline 2``, ``online 2``, ``hardware_error 1 0x20``, ``late 2 0.005``, ``corrupt 0.1``,
+``corrupt_next 3`` (see :data:`tentacle_sim.emulator.FAULT_COMMANDS`).
+The servos start at their zero offsets (winches at θ_A = 0).
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from tentacle_model import DesignError, TendonDesign, solve
+from tentacle_interfaces.contract import qos_profile
+from tentacle_model.names import joint_names
+from tentacle_model.paths import EMULATION, resolve_input
+from tentacle_ros.node_main import spin_node
+from tentacle_ros.params import declare
+
+from tentacle_driver import config as driver_config
+from .emulator import BusEmulator
+from .chain_process import ChainProcess
+from .physical_chain import NonIdealities
+from .tendon_load import ChainLoad, TendonLoad
+
+
+def _design(param: str, path: str) -> TendonDesign:
+    try:
+        return TendonDesign.from_yaml(path)
+    except (OSError, DesignError) as exc:
+        raise ValueError(f"{param}: cannot use {path}: {exc}") from None
+
+
+class BusEmulatorNode(Node):
+    def __init__(self):
+        super().__init__("bus_emulator")
+        config = declare(self, "config", driver_config.DEFAULT_CONFIG, (
+            "driver YAML whose servo IDs, model, baud rate, zero offsets, directions and design are emulated"))
+        cfg = driver_config.load(driver_config.resolve(config))
+        baudrate = declare(self, "baudrate", 0, "the servos' baud rate, overrides the config's (0 keeps it)",
+                           unit="bit/s", minimum=0, maximum=10_500_000) or cfg.baudrate
+        firmware = declare(self, "firmware_version", 48, "reported firmware version; below 45 no Fast Sync Read",
+                           minimum=0, maximum=255)
+        use_load = declare(self, "load_model", True, "present current from the design's tendon tensions")
+        self.link = declare(self, "link", "", "also make this path a symlink to the pty ('' for none)")
+        boot = declare(self, "boot_time_s", 0.05, "silence after REBOOT", unit="s", minimum=0.0, maximum=60.0)
+        faults = declare(self, "faults", [""], "fault commands applied at start, e.g. 'late 2 0.002' ('' = none)",
+                         item_type=str)
+        seed = declare(self, "seed", 0, "seed of the corruption faults", minimum=0)
+        design_file = declare(self, "design_file", "", "design YAML, overrides the config's design ('' keeps it)")
+        build_file = declare(self, "build_file", "", "design YAML of the true build ('' = the design itself)")
+        chain_file = declare(self, "physical_chain", "", (
+            "non-idealities YAML of the physical chain ('' = the ideal model of the build)"))
+        truth_rate = declare(self, "truth_rate_hz", 100.0, "rate of the true chain's steps and true_joint_states",
+                             unit="Hz", positive=True, maximum=1000.0)
+        # every file found from any directory (tentacle_model.paths). The servos are the config's
+        # alone: the driver's homing file is its knowledge of the hardware, not the hardware.
+        design_path = str(driver_config.resolve_design(design_file or cfg.design,
+                                                       "design_file" if design_file else "design"))
+        build_file = str(driver_config.resolve_design(build_file, "build_file")) if build_file else ""
+        chain_file = str(resolve_input(chain_file, *EMULATION, field="physical_chain")) if chain_file else ""
+        zeros = {w.servo_id: w.zero_offset for w in cfg.winches}
+        design = _design("design_file" if design_file else "design", design_path)
+        build = _design("build_file", build_file) if build_file else design
+        if (build.num_winches, build.num_joints) != (design.num_winches, design.num_joints):
+            raise ValueError(f"build_file: {build_file} has M={build.num_winches}, N={build.num_joints}; "
+                             f"the design has M={design.num_winches}, N={design.num_joints}")
+        if design.num_winches != cfg.num_winches:
+            raise ValueError(f"design: {design.num_winches} winches, but the config has {cfg.num_winches} servos")
+        args = (cfg.ids, [w.zero_offset for w in cfg.winches], [w.direction for w in cfg.winches], cfg.model)
+        self.build = build
+        self.follow_goals = False
+        self.chain = None
+        if chain_file:
+            nonideal = NonIdealities.from_yaml(chain_file)  # NonIdealityError is a ValueError
+            self.chain_load = ChainLoad(build, *args)
+            self.follow_goals = not nonideal.profile_lag.enabled
+            self.truth = self.chain_load
+            # its own process: a step's milliseconds of numpy must not hold the GIL from the
+            # bus thread, whose replies are timed to the wire
+            self.chain = ChainProcess(build_file or design_path, chain_file,
+                                      build.num_joints, build.num_winches)
+        else:
+            self.chain_load = None
+            self.truth = TendonLoad(build, *args)
+        load = (self.chain_load or self.truth) if use_load else None
+        self.bus = BusEmulator(cfg.ids, cfg.model, baudrate, zeros, firmware, load, boot, seed)
+        for text in faults:
+            if text.strip():
+                self.bus.command(text)
+        port = self.bus.open()
+        if self.link:
+            if os.path.islink(self.link):
+                os.unlink(self.link)
+            os.symlink(port, self.link)
+        print(f"bus_emulator: port {port}" + (f" (link {self.link})" if self.link else ""), flush=True)
+        self.get_logger().info(f"servos {cfg.ids} ({cfg.model}) at {baudrate} bit/s on {port}")
+        self.create_subscription(String, "~/fault", self.on_fault, 10)
+        self.names = joint_names(build.num_joints)
+        self.truth_pub = self.create_publisher(JointState, "true_joint_states", qos_profile("true_joint_states"))
+        self.truth_rate = truth_rate
+        self.create_timer(1.0 / truth_rate, self.on_truth)
+        what = f"physical chain {chain_file}" if chain_file else "the ideal model"
+        self.get_logger().info(f"true chain: {what}, build {build_file or 'as designed'}, "
+                               f"true_joint_states at {truth_rate:g} Hz")
+
+    def _shaft_ticks(self):
+        """(stamp, {id: shaft angle, ticks}) read under the bus lock, servos advanced to now."""
+        with self.bus.lock:
+            stamp = self.get_clock().now()
+            ticks = {}
+            for i in self.truth.ids:
+                servo = self.bus.servo(i)
+                ticks[i] = servo.goal if self.follow_goals else servo.position
+        return stamp, ticks
+
+    def on_truth(self):
+        stamp, ticks = self._shaft_ticks()
+        if self.chain is not None:
+            solved = self.chain.poll(timeout=0.5 / self.truth_rate)
+            self.chain.submit(stamp.nanoseconds, self.truth.winch_angles(ticks))
+            if solved is None:
+                return  # still solving (a large jump), or the child is being restarted
+            stamp_ns, angles, torque = solved
+            self.chain_load.set_torque(torque)
+            stamp = Time(nanoseconds=stamp_ns)
+        else:
+            angles = np.asarray(solve(self.build, self.truth.winch_angles(ticks)).joint_angles)
+        msg = JointState()
+        msg.header.stamp = stamp.to_msg()
+        msg.name = self.names
+        msg.position = [float(x) for x in angles]
+        try:
+            self.truth_pub.publish(msg)
+        except Exception:
+            if self.context.ok():
+                raise
+
+    def on_fault(self, msg: String):
+        try:
+            done = self.bus.command(msg.data)
+        except ValueError as exc:
+            self.get_logger().error(str(exc))
+            return
+        self.get_logger().info(f"fault: {done}")
+
+    def close(self):
+        if self.chain is not None:
+            self.chain.close()
+        self.bus.close()
+        if self.link and os.path.islink(self.link):
+            os.unlink(self.link)
+
+
+def main(args=None):
+    return spin_node(BusEmulatorNode, "bus_emulator", (ValueError, driver_config.ConfigError), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
