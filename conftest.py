@@ -1,7 +1,7 @@
 """Fixtures for tests that run real ROS 2 nodes in real processes (every package uses these).
 
-* Each pytest process gets its own ROS_DOMAIN_ID and localhost-only discovery, so test
-  runs side by side on one machine never hear each other.
+* Each pytest process (each pytest-xdist worker too) gets its own ROS_DOMAIN_ID and
+  localhost-only discovery, so test runs and workers side by side never hear each other.
 * ``launch(pkg, exe, *args)`` starts ``ros2 run pkg exe args...`` as a child process,
   logs its output to a file, and stops it (SIGINT, then SIGTERM, then SIGKILL) at teardown.
 * ``ros`` is an rclpy node spinning in a background thread, with ``ros.wait_for`` to poll
@@ -23,13 +23,33 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent
-os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-# outputs (homing offsets, calibrations) of every node a test starts go to a scratch folder,
-# never into the user's ~/.ros/tentamorph (tentacle_model.paths.user_output_dir)
-if "TENTAMORPH_HOME" not in os.environ:
+
+
+def _isolate_this_process() -> None:
+    """A ROS domain and a TENTAMORPH_HOME of this pytest process's own.
+
+    Under pytest-xdist every worker is a process that inherits the controller's environment,
+    so the controller picks a base domain (from its pid) and worker ``gwK`` takes base + K:
+    the workers' nodes never hear each other, and runs side by side on one machine differ
+    by their pids. Fast DDS needs a domain ID below 233 (its port formula); we use 1..200.
+    Outputs (homing offsets, calibrations) of every node a test starts go to a scratch
+    folder per worker, never into the user's ~/.ros/tentamorph (tentacle_model.paths).
+    """
     import tempfile
-    os.environ["TENTAMORPH_HOME"] = tempfile.mkdtemp(prefix="tentamorph_home_")
+
+    worker = os.environ.get("PYTEST_XDIST_WORKER")           # gw0, gw1, ... or unset
+    if worker is None:
+        os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+        os.environ.setdefault("TENTAMORPH_HOME", tempfile.mkdtemp(prefix="tentamorph_home_"))
+        os.environ.setdefault("TENTAMORPH_TEST_DOMAIN_BASE", os.environ["ROS_DOMAIN_ID"])
+    else:
+        base = int(os.environ.get("TENTAMORPH_TEST_DOMAIN_BASE", 1 + os.getpid() % 100))
+        os.environ["ROS_DOMAIN_ID"] = str(1 + (base - 1 + int(worker.lstrip("gw"))) % 200)
+        os.environ["TENTAMORPH_HOME"] = tempfile.mkdtemp(prefix=f"tentamorph_home_{worker}_")
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+_isolate_this_process()
 
 
 def ros2_executable() -> str:

@@ -25,8 +25,8 @@ import pytest
 
 from tentacle_bringup.runner import ros2_executable
 
-PACKAGES = ("tentacle_model", "tentacle_driver", "tentacle_vision", "tentacle_policy", "tentacle_bringup",
-            "tentacle_codesign")
+PACKAGES = ("tentacle_model", "tentacle_ros", "tentacle_driver", "tentacle_vision", "tentacle_sim", "tentacle_policy",
+            "tentacle_bringup", "tentacle_codesign")
 NODES = {"sim_node", "bus_emulator", "driver_node", "joint_estimator", "render_publisher", "policy_node",
          "recorder"}
 
@@ -221,13 +221,13 @@ def test_every_console_script_from_another_directory(elsewhere):
     solved = run(lib / "tentacle_model" / "tentacle-model", "solve", "config/designs/paper_initial.yaml",
                  "--winch", "0.5", "0.5")
     assert solved.returncode == 0, solved.stderr
-    rendered = run(lib / "tentacle_vision" / "tentacle-vision-render", "chain", "--angles", "0", "0", "0",
+    rendered = run(lib / "tentacle_sim" / "tentacle-vision-render", "chain", "--angles", "0", "0", "0",
                    "--output", "straight.png")
     assert rendered.returncode == 0 and (cwd / "straight.png").is_file(), rendered.stderr
     calibrated = run(lib / "tentacle_vision" / "tentacle-vision-calibrate", "tags", "--image", "straight.png")
     assert calibrated.returncode == 0, calibrated.stderr
     assert (home / "vision" / "tag_calibration.yaml").is_file()  # outputs: $TENTAMORPH_HOME, not share
-    built = run(lib / "tentacle_driver" / "emulation-build", "build", "--design", "config/designs/paper_initial.yaml",
+    built = run(lib / "tentacle_sim" / "emulation-build", "build", "--design", "config/designs/paper_initial.yaml",
                 "--seed", "1", "--out", "build.yaml")
     assert built.returncode == 0 and (cwd / "build.yaml").is_file(), built.stderr
     dry = run(lib / "tentacle_bringup" / "tentacle-bringup", "emulated", "--dry-run")

@@ -30,8 +30,10 @@ def _run(args, timeout):
 
 def test_an_excitation_bag_identifies_the_sim_nodes_design(tmp_path):
     out, bags = tmp_path / "run", tmp_path / "bags"
+    # winches 10x the rig's speed: each of the 123 steps still settles by the policy node's rule
+    # (settle_time_s unchanged, so identify finds as many settled samples), in half the time
     log = _run(["tentacle-experiment", "--graph", "sim", "--excitation", "--episodes", "1", "--out", str(out),
-                "--bags", str(bags)], timeout=400)
+                "--bags", str(bags), "--param", "sim_node.max_winch_speed:=30.0"], timeout=400)
     assert "episode 1/1 (excitation)" in log, log
     with open(out / "table2.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))

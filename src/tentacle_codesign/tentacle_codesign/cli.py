@@ -1,6 +1,6 @@
 """``tentacle-codesign``: train and evaluate co-designed reaching policies (no ROS needed).
 
-    tentacle-codesign train --run-dir DIR [--config FILE] [--method fixed|direct|morph]
+    tentacle-codesign train --run-dir DIR [--config FILE] [--method NAME]
                             [--goal X Y | --paper-goal A B] [--budget STEPS] [--seed S]
                             [--num-envs E] [--design YAML] [--checkpoint-every K]
                             [--resume] [--stop-after N] [--threads T]
@@ -11,20 +11,22 @@
     tentacle-codesign finetune --policy DIR --design identified.yaml --run-dir DIR --name NAME
                                [--root DIR] [--budget STEPS] [--uncertainty-scale K] [--threads T]
     tentacle-codesign cmaes --config FILE --run-dir DIR [--threads T]
-    tentacle-codesign experiment e2 --config FILE --run-dir DIR [--method direct|morph] [--threads T]
+    tentacle-codesign experiment e2 --config FILE --run-dir DIR [--method NAME] [--threads T]
     tentacle-codesign experiment e1 --config FILE --run-dir DIR [--jobs J]
     tentacle-codesign experiment e1|e2|e3 --config FILE --run-dir DIR --seeds 0-4 [--jobs J]
     tentacle-codesign experiment manifold --config FILE --run-dir DIR
 
-``train`` methods: ``fixed`` trains the policy on the base design (the paper's baseline);
-``direct`` co-designs by gradients through the exact solver (tentacle_codesign.direct);
-``morph`` co-designs through a neural hardware proxy with CMA-ES extraction
-(tentacle_codesign.morph).
+``train`` methods (the inner methods of tentacle_codesign.registry; ``--help`` lists them):
+``fixed`` trains the policy on the base design (the paper's baseline); ``direct`` co-designs
+by gradients through the exact solver (tentacle_codesign.direct); ``morph`` co-designs
+through a neural hardware proxy with CMA-ES extraction (tentacle_codesign.morph).
 ``export`` writes config/designs/NAME.yaml, config/designs/NAME_fabrication.md and
 config/policies/NAME/{policy.pt (TorchScript), policy.json} under --root (default: the
 current directory, i.e. the repository root) (tentacle_codesign.export).
 ``cmaes`` is baseline (c): CMA-ES over the design with a policy trained per candidate
-(tentacle_codesign.cmaes); its run directory takes evaluate and export like any run.
+(tentacle_codesign.cmaes); its run directory takes evaluate and export like any run. Every
+outer method of the registry is a subcommand of its name like it.
+``experiment e2 --method`` takes the registry's co-design methods.
 ``experiment`` runs one of the paper's experiments from its config (config/codesign/e2.yaml)
 and writes report.md, PNG and results.json into --run-dir (tentacle_codesign.experiments).
 Goals: ``--goal`` in our base frame (m); ``--paper-goal`` in the paper's coordinates,
@@ -43,9 +45,11 @@ import torch
 
 from tentacle_model import DesignError, TendonDesign
 
+from . import registry
 from .env import paper_goal_to_base
+from .experiments import e2_methods
 from .robust import as_built
-from .training import METHODS, Run, RunConfig, evaluate, load_config, load_policy
+from .training import Run, RunConfig, evaluate, load_config, load_policy
 
 PROG = "tentacle-codesign"
 DEFAULT_DESIGN = "config/designs/paper_initial.yaml"
@@ -58,7 +62,8 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train a policy (and a design, for --method direct) into a run directory")
     p.add_argument("--run-dir", required=True, type=Path, help="output directory of the run")
     p.add_argument("--config", type=Path, help="run configuration YAML (see config/codesign/)")
-    p.add_argument("--method", choices=METHODS, help="fixed: policy only; direct: gradient co-design; morph: proxy + CMA-ES")
+    p.add_argument("--method", choices=registry.names("inner"),
+                   help="; ".join(f"{s.name}: {s.summary}" for s in registry.methods("inner")))
     goal = p.add_mutually_exclusive_group()
     goal.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal in the base frame, m")
     goal.add_argument("--paper-goal", type=float, nargs=2, metavar=("A", "B"),
@@ -92,16 +97,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--root", type=Path, default=Path("."), help="directory holding config/ (default: .)")
     p.add_argument("--force", action="store_true", help="overwrite an earlier export of the same name")
 
-    p = sub.add_parser("cmaes", help="baseline (c): CMA-ES over the design, a policy per candidate")
-    p.add_argument("--config", required=True, type=Path, help="run config YAML with a cmaes: section")
-    p.add_argument("--run-dir", required=True, type=Path, help="output directory (repeating the command resumes)")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads, overriding the config's (default: the config's, else 1)")
-
     p = sub.add_parser("experiment", help="run a paper experiment (E2) into a run directory")
     p.add_argument("name", choices=("e1", "e2", "e3", "manifold"), help="which experiment (e3: with --seeds)")
     p.add_argument("--config", required=True, type=Path, help="experiment config YAML (config/codesign/e2.yaml)")
     p.add_argument("--run-dir", required=True, type=Path, help="output directory (repeating the command resumes)")
-    p.add_argument("--method", choices=("direct", "morph"), help="e2: override the config's co-design method")
+    p.add_argument("--method", choices=e2_methods(), help="e2: override the config's co-design method")
     p.add_argument("--jobs", type=int, default=1, help="e1: runs trained at once, one local process each; "
                    "with --seeds: seeds run at once")
     p.add_argument("--seed", type=int, help="override the config's seed")
@@ -131,6 +131,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--refine-steps", type=int, default=200,
                    help="exact-gradient refinement steps of the actor after PPO (default 200; 0: none)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1; recorded in the run's config)")
+    # an outer loop over training runs (baseline (c)) is a command of its own name (added last:
+    # it may not take one of the names above)
+    for spec in registry.methods("outer"):
+        if spec.name in sub.choices:
+            raise ValueError(f"method {spec.name!r}: an outer method's name is its subcommand, and "
+                             f"`{PROG} {spec.name}` is taken")
+        p = sub.add_parser(spec.name, help=spec.summary)
+        p.add_argument("--config", required=True, type=Path,
+                       help="run config YAML" + (f" with a {spec.section}: section" if spec.section else ""))
+        p.add_argument("--run-dir", required=True, type=Path, help="output directory (repeating the command resumes)")
+        p.add_argument("--threads", type=int, default=None, help="torch CPU threads, overriding the config's (default: the config's, else 1)")
     return parser
 
 
@@ -149,7 +160,8 @@ def _train_config(args) -> RunConfig:
         if value is not None:
             data[key] = value
     if "method" not in data:
-        raise ValueError("--method: required (fixed, direct or morph) unless the config file sets method")
+        raise ValueError(f"--method: required (one of {', '.join(registry.names('inner'))}) unless the config "
+                         "file sets method")
     return RunConfig.from_dict(data)
 
 
@@ -239,9 +251,12 @@ def _export(args) -> int:
     return 0
 
 
-def _cmaes(args) -> int:
-    from .cmaes import run_cmaes_file
-    run_cmaes_file(args.config, args.run_dir, log=lambda s: print(s, flush=True), threads=args.threads)
+def _outer(args) -> int:
+    """An outer method's command (``cmaes``): its loop from the config file, --threads overriding."""
+    config = load_config(args.config)
+    if args.threads is not None:
+        config["threads"] = int(args.threads)
+    registry.get(args.command, kind="outer").cls.run(config, args.run_dir, log=lambda s: print(s, flush=True))
     return 0
 
 
@@ -271,10 +286,10 @@ def _experiment(args) -> int:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    commands = {"train": _train, "evaluate": _evaluate, "export": _export, "experiment": _experiment,
+                "finetune": _finetune, "reproduce": _reproduce, **{name: _outer for name in registry.names("outer")}}
     try:
-        return {"train": _train, "evaluate": _evaluate, "export": _export,
-                "experiment": _experiment, "cmaes": _cmaes, "finetune": _finetune,
-                "reproduce": _reproduce}[args.command](args)
+        return commands[args.command](args)
     except (ValueError, DesignError, FileNotFoundError, IsADirectoryError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2

@@ -30,7 +30,8 @@ import cma
 import numpy as np
 
 from .design_space import DesignSpace
-from .training import Run, RunConfig, load_config, same_config
+from .method import OuterLoop
+from .training import Run, RunConfig, same_config
 from tentacle_model import TendonDesign
 from .config_fields import check_fields
 
@@ -159,9 +160,11 @@ def _plot(generations: list, path: Path) -> None:
     plt.close(fig)
 
 
-def run_cmaes_file(config_path: str | Path, run_dir: str | Path, log=print, threads: int | None = None) -> dict:
-    """Baseline (c) from a config file; ``threads`` overrides its torch thread count."""
-    config = load_config(config_path)
-    if threads is not None:
-        config["threads"] = int(threads)
-    return run_cmaes(config, run_dir, log)
+class CMAES(OuterLoop):
+    """Baseline (c) in the method registry (``tentacle-codesign cmaes``, a sweep's ``cmaes`` job)."""
+
+    name = "cmaes"
+    record = "cmaes.json"
+    parse = staticmethod(parse_config)
+    run = staticmethod(run_cmaes)
+    same_run = staticmethod(same_run)

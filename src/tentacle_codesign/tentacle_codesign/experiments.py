@@ -24,15 +24,31 @@ import torch
 
 from tentacle_model import TendonDesign, forward_kinematics, solve
 
+from . import registry
 from .design_space import design_tensors
 from .env import TentacleReachEnv, paper_goal_to_base, rollout
 from .sweep import Job, run_sweep
 from .robust import as_built
-from .training import METHODS, Run, RunConfig, load_config, load_policy, same_config
+from .training import Run, RunConfig, load_config, load_policy, same_config
 
-E2_KEYS = {"experiment", "method", "design", "seed", "num_envs", "checkpoint_every", "task", "ppo", "direct", "stages",
-           "morph", "bounds", "by_method", "stage1", "stage2", "paper_result_mm", "notes"}
+#: E2's config fields besides the config sections of the methods it can run (:func:`e2_keys`)
+E2_FIELDS = {"experiment", "method", "design", "seed", "num_envs", "checkpoint_every", "task", "ppo", "stages",
+             "bounds", "by_method", "stage1", "stage2", "paper_result_mm", "notes"}
 STAGE_KEYS = {"paper_goal", "free", "budget_steps"}
+
+
+def _sections(methods) -> set:
+    """The config sections (``direct``, ``cmaes``, ...) of the registered methods named."""
+    return {s.section for s in registry.methods() if s.name in methods and s.section is not None}
+
+
+def e2_methods() -> tuple[str, ...]:
+    """The methods E2 can run: it co-designs, so the inner methods whose runs move their design."""
+    return tuple(s.name for s in registry.methods("inner") if s.moves_design)
+
+
+def e2_keys() -> set:
+    return E2_FIELDS | _sections(e2_methods())
 
 
 def _check_experiment(cfg: dict, experiment: str, known: set) -> None:
@@ -45,7 +61,7 @@ def _check_experiment(cfg: dict, experiment: str, known: set) -> None:
 
 
 def _check_e2(cfg: dict) -> dict:
-    _check_experiment(cfg, "e2", E2_KEYS)
+    _check_experiment(cfg, "e2", e2_keys())
     for name in ("stage1", "stage2"):
         stage = cfg.get(name)
         if not isinstance(stage, dict):
@@ -63,8 +79,14 @@ def _check_e2(cfg: dict) -> dict:
 
 BUILDS = 1000   # builds per as-built evaluation in the E1 and E2 reports
 
-RUN_KEYS = ("design", "free", "seed", "num_envs", "budget_steps", "checkpoint_every", "task", "ppo", "direct",
-            "morph", "stages", "bounds", "threads")
+
+def run_keys() -> tuple[str, ...]:
+    """The fields of an experiment config that every run gets: the shared ones and the sections
+    every run records (registry ``always_recorded``: direct's, morph's); :func:`_method_data`
+    adds a method's own section."""
+    recorded = tuple(s.section for s in registry.methods("inner") if s.always_recorded)
+    return ("design", "free", "seed", "num_envs", "budget_steps", "checkpoint_every", "task", "ppo", *recorded,
+            "stages", "bounds", "threads")
 
 
 def _override(cfg: dict, threads: int | None, seed: int | None) -> None:
@@ -76,12 +98,13 @@ def _override(cfg: dict, threads: int | None, seed: int | None) -> None:
 
 
 def _method_data(cfg: dict, method: str) -> dict:
-    """An experiment config's run fields for one method: the shared ones (``stages`` only for
-    the methods that optimise a design u, ``cmaes`` only for baseline (c)), then that method's
-    ``by_method`` entries merged in."""
-    data = {k: copy.deepcopy(cfg[k]) for k in RUN_KEYS if k in cfg and not (k == "stages" and method in ("fixed", "cmaes"))}
-    if method == "cmaes":
-        data["cmaes"] = copy.deepcopy(cfg.get("cmaes") or {})
+    """An experiment config's run fields for one method: the shared ones (:func:`run_keys`;
+    ``stages`` only for the methods whose runs move a design), the method's own config section
+    (``cmaes`` for baseline (c)), then that method's ``by_method`` entries merged in."""
+    spec = registry.get(method)
+    data = {k: copy.deepcopy(cfg[k]) for k in run_keys() if k in cfg and (k != "stages" or spec.moves_design)}
+    if spec.section is not None and not spec.always_recorded:
+        data[spec.section] = copy.deepcopy(cfg.get(spec.section) or {})
     for key, value in (cfg.get("by_method") or {}).get(method, {}).items():
         if isinstance(value, dict) and isinstance(data.get(key), dict):
             data[key] = {**data[key], **value}
@@ -171,8 +194,8 @@ def run_e2(config_path: str | Path, run_dir: str | Path, method: str | None = No
     cfg = _check_e2(load_config(config_path))
     _override(cfg, threads, seed)
     method = method or cfg.get("method")
-    if method not in METHODS or method == "fixed":
-        raise ValueError(f"method: E2 co-designs, so it must be 'direct' or 'morph', got {method!r}")
+    if method not in e2_methods():
+        raise ValueError(f"method: E2 co-designs, so it must be one of {e2_methods()}, got {method!r}")
     if int(builds) < 0:
         raise ValueError(f"--builds: must be >= 0, got {builds}")
     run_dir = Path(run_dir)
@@ -266,9 +289,15 @@ Stage directories: `stage1/`, `stage2/` (each a full training run: `summary.md`,
 
 # -- E1: one co-designed run per goal (and the fixed-design baseline), as a local process sweep
 
-E1_KEYS = {"experiment", "method", "baselines", "design", "free", "seed", "num_envs", "budget_steps", "threads",
-           "checkpoint_every", "task", "ppo", "direct", "morph", "stages", "cmaes", "by_method", "bounds", "paper_goals",
-           "paper_result_mm", "notes"}
+#: E1's config fields besides the config sections of the registered methods (:func:`e1_keys`)
+E1_FIELDS = {"experiment", "method", "baselines", "design", "free", "seed", "num_envs", "budget_steps", "threads",
+             "checkpoint_every", "task", "ppo", "stages", "by_method", "bounds", "paper_goals", "paper_result_mm",
+             "notes"}
+
+
+def e1_keys() -> set:
+    """E1 runs any registered method, so it takes every method's section."""
+    return E1_FIELDS | _sections(registry.names())
 
 
 def _e1_methods(cfg: dict) -> list[str]:
@@ -277,25 +306,22 @@ def _e1_methods(cfg: dict) -> list[str]:
 
 
 def e1_runs(cfg: dict) -> dict[str, Job]:
-    """The sweep of E1: ``goalK_METHOD`` -> its job (K from 1). A method is a training method
-    (:data:`METHODS`) or ``cmaes``, baseline (c) (config section ``cmaes:``)."""
-    _check_experiment(cfg, "e1", E1_KEYS)
+    """The sweep of E1: ``goalK_METHOD`` -> its job (K from 1). A method is any registered one: a
+    training method, or an outer loop such as ``cmaes``, baseline (c) (config section ``cmaes:``)."""
+    _check_experiment(cfg, "e1", e1_keys())
     goals = cfg.get("paper_goals")
     if not isinstance(goals, list) or not goals:
         raise ValueError("paper_goals: required list of [a, b] goals in the paper's coordinates, m")
     methods = _e1_methods(cfg)
-    bad = [m for m in methods if m not in METHODS + ("cmaes",)]
+    bad = [m for m in methods if registry.find(m) is None]
     if bad or len(set(methods)) != len(methods):
-        raise ValueError(f"method, baselines: distinct names from {list(METHODS) + ['cmaes']}, got {methods}")
+        raise ValueError(f"method, baselines: distinct names from {list(registry.names())}, got {methods}")
     runs = {}
     for k, goal in enumerate(goals, 1):
         for method in methods:
             data = _method_data(cfg, method)
             data["task"] = {**(data.get("task") or {}), "paper_goal": list(goal)}
-            if method == "cmaes":
-                runs[f"goal{k}_{method}"] = Job("cmaes", data)
-            else:
-                runs[f"goal{k}_{method}"] = Job.train(RunConfig.from_dict(data))
+            runs[f"goal{k}_{method}"] = Job.of(data)
     return runs
 
 

@@ -3,7 +3,13 @@
 ``Run`` owns what every method shares: PPO, the loop, checkpoints, the exact-model stages,
 evaluation and export. A method owns the hardware side: the environment PPO collects in,
 how the design moves between updates, and which part of PPO's agent is the motor policy.
-A new method is one new class with these members (registered in ``training.METHOD_CLASSES``):
+
+A new method is one new module holding its :class:`Method` subclass and, when it has settings,
+their dataclass (its config section, named after the method: validate in ``__post_init__``,
+naming ``SECTION.FIELD`` and the rule), plus one ``register(...)`` line in
+``tentacle_codesign.registry._shipped`` (its name comes from the class's ``name``). The run's
+configuration then takes ``method: NAME`` and the section (the method reads it as
+``config.SECTION``), the CLI offers it and the experiments run it. The class's members:
 
 - ``__init__(config, space, base, ppo_config)``: builds ``env`` (and ``agent`` / ``aux_loss``
   when PPO must train something other than a plain :class:`~tentacle_codesign.ppo.Agent`);
@@ -12,12 +18,15 @@ A new method is one new class with these members (registered in ``training.METHO
 - :meth:`before_rollout`, :meth:`after_update`: around each PPO update (statistics to log);
 - :meth:`design`, :meth:`policy`: the explicit design and the motor policy now;
 - :meth:`design_u`, :meth:`set_design_u`: the design in the space's unconstrained coordinates
-  (the exact-model stages move it);
+  (the exact-model stages move it; register with ``moves_design=True`` when it does);
 - :meth:`state_dict`, :meth:`load_state_dict`: the method's part of a checkpoint;
 - :meth:`metrics`: the method's own entries of the run's ``metrics.json``.
 
 :class:`FixedDesign` (the design never moves) is the smallest; ``direct.DirectMethod`` and
 ``morph.MorphMethod`` are the co-design methods.
+
+A method that is an outer loop over whole training runs rather than one Run (CMA-ES over the
+design, ``cmaes.CMAES``) is an :class:`OuterLoop`, registered with ``kind="outer"``.
 """
 from __future__ import annotations
 
@@ -78,3 +87,33 @@ class FixedDesign(Method):
     """Baseline (a): PPO on the base design, which never moves."""
 
     name = "fixed"
+
+
+class OuterLoop:
+    """An outer loop over whole training runs (registry kind "outer"; ``cmaes.CMAES``).
+
+    Run does not train it: ``tentacle-codesign NAME --config FILE --run-dir DIR`` (and a
+    sweep's job) calls :meth:`run`. Its run directory ends with the chosen run's
+    ``design.yaml``, ``policy.pt`` and ``metrics.json`` (``method: NAME``), so ``evaluate``,
+    ``export`` and the reports take it like any run, and with :attr:`record`. Its members
+    are class attributes and static methods: no instance is made.
+    """
+
+    name = "?"
+    #: the file a finished run leaves in its directory: what :meth:`same_run` reads
+    record = "?"
+
+    @staticmethod
+    def parse(config: dict):
+        """Check a config mapping (ValueError naming the field); a sweep parses every job first."""
+        raise NotImplementedError
+
+    @staticmethod
+    def run(config: dict, run_dir, log=print) -> dict:
+        """The whole loop from a config mapping into ``run_dir`` (repeating it resumes)."""
+        raise NotImplementedError
+
+    @staticmethod
+    def same_run(stored: dict, config: dict) -> bool:
+        """Whether a finished run's :attr:`record` (``stored``) is a run of the config mapping."""
+        raise NotImplementedError

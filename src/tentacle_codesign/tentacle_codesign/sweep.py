@@ -1,6 +1,6 @@
-"""A sweep of training runs (E1's goals × methods), each ``tentacle-codesign train`` (or
-``cmaes``, baseline (c)) in its own process: local worker processes by default, Ray tasks on a
-cluster when given its address.
+"""A sweep of training runs (E1's goals × methods), each ``tentacle-codesign train`` (or, for an
+outer method of the registry, its own command: ``cmaes``, baseline (c)) in its own process:
+local worker processes by default, Ray tasks on a cluster when given its address.
 
 Either way a run's files land in ``RUN_DIR/NAME`` and its configuration and output in
 ``RUN_DIR/configs/NAME.{yaml,log}``; a finished run (same configuration) is reused and an
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import yaml
 
-from . import cmaes
+from . import registry
 from .training import RunConfig, same_config
 
 
@@ -35,22 +35,35 @@ from .training import RunConfig, same_config
 class Job:
     """One run of a sweep: ``tentacle-codesign COMMAND --config FILE`` with ``config`` as FILE.
 
-    ``command`` is "train" (a :class:`RunConfig` mapping) or "cmaes" (baseline (c): run fields
-    plus ``cmaes:``)."""
+    ``command`` is "train" (a :class:`RunConfig` mapping) or an outer method's name, its command
+    (``cmaes``, baseline (c): run fields plus ``cmaes:``); :meth:`of` picks it by the method."""
 
     command: str
     config: dict
 
     def __post_init__(self):
-        if self.command not in ("train", "cmaes"):
-            raise ValueError(f"sweep job: command must be 'train' or 'cmaes', got {self.command!r}")
+        if self.command != "train" and self.command not in registry.names("outer"):
+            raise ValueError(f"sweep job: command must be 'train' or an outer method's "
+                             f"{registry.names('outer')}, got {self.command!r}")
         # parse now: a bad configuration fails before anything runs
-        RunConfig.from_dict(self.config) if self.command == "train" else cmaes.parse_config(self.config)
+        RunConfig.from_dict(self.config) if self.command == "train" else self.outer.parse(self.config)
         self.config = json.loads(json.dumps(self.config))
 
     @classmethod
     def train(cls, config: RunConfig) -> "Job":
         return cls("train", config.to_dict())
+
+    @classmethod
+    def of(cls, config: dict) -> "Job":
+        """The job of a run config mapping, by its ``method``: ``train`` (the resolved RunConfig) for
+        an inner method, the method's own command for an outer one."""
+        spec = registry.get(config.get("method"))
+        return cls.train(RunConfig.from_dict(config)) if spec.kind == "inner" else cls(spec.name, config)
+
+    @property
+    def outer(self):
+        """The outer method's class (:class:`~tentacle_codesign.method.OuterLoop`) of a non-train job."""
+        return registry.get(self.command, kind="outer").cls
 
     @property
     def design(self) -> str:
@@ -58,13 +71,13 @@ class Job:
 
     def finished(self, out: Path) -> bool | None:
         """None: no finished run in ``out``; True: one of this configuration; False: another."""
-        record = out / ("metrics.json" if self.command == "train" else "cmaes.json")
+        record = out / ("metrics.json" if self.command == "train" else self.outer.record)
         if not record.exists():
             return None
         stored = json.loads(record.read_text())
         if self.command == "train":
             return same_config(stored["config"], RunConfig.from_dict(self.config))
-        return cmaes.same_run(stored, self.config)
+        return self.outer.same_run(stored, self.config)
 
     def argv(self, config_path: Path, out: Path) -> list[str]:
         resume = ["--resume"] if self.command == "train" and (out / "checkpoint.pt").exists() else []

@@ -1,5 +1,5 @@
-"""Training runs: configuration, the loop (fixed design, direct co-design or MORPH), checkpoints,
-evaluation on the true model and the run directory.
+"""Training runs: configuration, the loop (fixed design, direct co-design, MORPH: any inner method
+of :mod:`tentacle_codesign.registry`), checkpoints, evaluation on the true model and the run directory.
 
 A run directory holds
 
@@ -27,18 +27,13 @@ import yaml
 
 from tentacle_model import TendonDesign
 
+from . import registry
 from .design_space import DesignBounds, DesignSpace, design_tensors
-from .direct import DirectConfig, DirectMethod, StagesConfig, refine_design, static_search
+from .direct import StagesConfig, refine_design, static_search
 from .env import ReachConfig, TentacleReachEnv, paper_goal_to_base, rollout
-from .method import FixedDesign
-from .morph import MorphConfig, MorphMethod
 from .ppo import PPO, Agent, PPOConfig
 from .robust import build_evaluation, disk_evaluation, disk_points, refine_policy
 from .config_fields import check_fields
-
-#: The training methods: name -> the class Run drives (tentacle_codesign.method's interface).
-METHOD_CLASSES = {"fixed": FixedDesign, "direct": DirectMethod, "morph": MorphMethod}
-METHODS = tuple(METHOD_CLASSES)
 
 #: PPO defaults for the reach (rewards are m², so scaled by 100: 0.1 m off is −1 per step).
 REACH_PPO = {"num_steps": 30, "num_minibatches": 16, "update_epochs": 5, "learning_rate": 1e-3,
@@ -47,14 +42,19 @@ REACH_PPO = {"num_steps": 30, "num_minibatches": 16, "update_epochs": 5, "learni
 
 @dataclasses.dataclass
 class RunConfig:
-    """Everything a training run depends on (with the seed, it fixes the run)."""
+    """Everything a training run depends on (with the seed, it fixes the run).
+
+    ``method`` is an inner method of :mod:`tentacle_codesign.registry`. ``sections`` holds the
+    config sections the run records (:func:`registry.run_sections`: ``direct`` and ``morph``
+    for every method, then the method's own), section name -> its dataclass, in that order; a
+    mapping given there is parsed, a missing section takes its defaults. A method reads its
+    section as an attribute, ``config.direct``."""
 
     method: str
     design: str                       # base design YAML (initial design; fixed fields)
     task: ReachConfig
     ppo: PPOConfig
-    direct: DirectConfig = dataclasses.field(default_factory=DirectConfig)
-    morph: MorphConfig = dataclasses.field(default_factory=MorphConfig)
+    sections: dict = dataclasses.field(default_factory=dict)
     stages: StagesConfig = dataclasses.field(default_factory=StagesConfig)
     free: tuple = ("flexion_radii", "pre_elongation", "link_lengths")
     bounds: DesignBounds = dataclasses.field(default_factory=DesignBounds)
@@ -71,8 +71,12 @@ class RunConfig:
     fresh_eval_goals: int = 0
 
     def __post_init__(self):
-        if self.method not in METHODS:
-            raise ValueError(f"method: must be one of {METHODS}, got {self.method!r}")
+        spec = registry.find(self.method)
+        if spec is not None and spec.kind == "outer":
+            raise ValueError(f"method: {self.method!r} is an outer loop over training runs, not a training method; "
+                             f"run it with `tentacle-codesign {self.method}`")
+        spec = registry.get(self.method, kind="inner")
+        self.sections = self._build_sections(dict(self.sections))
         for name in ("budget_steps", "num_envs", "checkpoint_every", "eval_episodes", "threads"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}: must be an integer >= 1, got {getattr(self, name)!r}")
@@ -81,17 +85,43 @@ class RunConfig:
             raise ValueError(f"fresh_eval_goals: must be an integer >= 0, got {self.fresh_eval_goals!r}")
         self.fresh_eval_goals = int(self.fresh_eval_goals)
         self.free = tuple(self.free)
-        if self.method == "fixed" and self.stages.active:
-            raise ValueError("stages: the static search and the refinements of the design move it; method 'fixed' "
-                             "keeps it (policy_refine_steps with policy_refine_design_lr 0 is allowed)")
+        if not spec.moves_design and self.stages.active:
+            raise ValueError(f"stages: the static search and the refinements of the design move it; method "
+                             f"{self.method!r} keeps it (policy_refine_steps with policy_refine_design_lr 0 is "
+                             "allowed)")
         if self.stages.warm_start_builds > 0 and not any(v > 0 for v in self.task.build_tolerances.values()):
             raise ValueError("stages.warm_start_builds: builds need fabrication tolerances (task.radius_error, "
                              "length_error or pre_elongation_error > 0)")
 
+    def _build_sections(self, given: dict) -> dict:
+        """``sections`` in the recorded order, each section's dataclass (see the class docstring)."""
+        recorded = registry.run_sections(self.method)
+        for name in given:
+            if name not in {s.section for s in recorded}:
+                owner = next((s.name for s in registry.methods() if s.section == name), None)
+                raise ValueError(f"{name}: " + (f"the config section of method {owner!r}; this run's method is "
+                                                f"{self.method!r} (remove the section or set method: {owner})"
+                                                if owner else "not a method's config section"))
+        clash = {s.section for s in recorded} & {f.name for f in dataclasses.fields(self)}
+        if clash:
+            raise ValueError(f"{sorted(clash)}: a method's config section may not be named after a run field")
+        built = {}
+        for s in recorded:
+            value = given.get(s.section)
+            built[s.section] = value if isinstance(value, s.config) else s.parse_section(value or {})
+        return built
+
+    def __getattr__(self, name: str):
+        # only for names that are not fields: a method's section, config.direct
+        sections = self.__dict__.get("sections") or {}
+        if name in sections:
+            return sections[name]
+        raise AttributeError(f"RunConfig has no field or config section {name!r}")
+
     def to_dict(self) -> dict:
         return {"method": self.method, "design": str(self.design), "task": self.task.to_dict(),
-                "ppo": dataclasses.asdict(self.ppo), "direct": dataclasses.asdict(self.direct),
-                "morph": {**dataclasses.asdict(self.morph), "hidden": list(self.morph.hidden)},
+                "ppo": dataclasses.asdict(self.ppo),
+                **{name: registry.MethodSpec.section_dict(section) for name, section in self.sections.items()},
                 "stages": dataclasses.asdict(self.stages),
                 "free": list(self.free), "bounds": self.bounds.to_dict(), "seed": self.seed,
                 "budget_steps": self.budget_steps, "num_envs": self.num_envs,
@@ -103,7 +133,10 @@ class RunConfig:
         """From a config file's mapping. ``task.paper_goal: [a, b]`` is the paper's
         coordinates, converted with :func:`paper_goal_to_base`; ``task.goal`` is our frame."""
         data = dict(data)
-        check_fields(cls, data, "config")
+        # the methods' sections by their names (direct:, morph:, ...); RunConfig checks which belong
+        named = [s.section for s in registry.methods("inner") if s.section is not None]
+        sections = {name: data.pop(name) for name in named if name in data}
+        check_fields(cls, data, "config", known=({f.name for f in dataclasses.fields(cls)} - {"sections"}) | set(named))
         task = dict(data.pop("task", None) or {})
         if "paper_goal" in task:
             if "goal" in task:
@@ -117,9 +150,7 @@ class RunConfig:
         if "method" not in data or "design" not in data:
             raise ValueError("config: method and design are required")
         return cls(task=ReachConfig.from_dict(task),
-                   ppo=PPOConfig.from_dict({**REACH_PPO, **(data.pop("ppo", None) or {})}),
-                   direct=DirectConfig.from_dict(data.pop("direct", None) or {}),
-                   morph=MorphConfig.from_dict(data.pop("morph", None) or {}),
+                   ppo=PPOConfig.from_dict({**REACH_PPO, **(data.pop("ppo", None) or {})}), sections=sections,
                    stages=StagesConfig.from_dict(data.pop("stages", None) or {}),
                    bounds=DesignBounds.from_dict(data.pop("bounds", None)), **data)
 
@@ -234,7 +265,7 @@ class Run:
         self.base = TendonDesign.from_yaml(c.design)
         self.space = DesignSpace(self.base, c.bounds, c.free)
         ppo_cfg = dataclasses.replace(c.ppo, seed=c.seed)
-        self.method = METHOD_CLASSES[c.method](c, self.space, self.base, ppo_cfg)
+        self.method = registry.get(c.method).cls(c, self.space, self.base, ppo_cfg)
         self.env = self.method.env
         self.ppo = PPO(self.env, ppo_cfg, total_steps=c.budget_steps, agent=self.method.agent,
                        aux_loss=self.method.aux_loss)
@@ -257,8 +288,8 @@ class Run:
     def save_checkpoint(self) -> None:
         data = {"config": self.cfg.to_dict(), "ppo": self.ppo.state_dict(), "history": self.history,
                 "stages": self.stages, "elapsed": self.elapsed,
-                # the method's part under its name (older checkpoints have "direct" and "morph" alike)
-                "direct": None, "morph": None, self.cfg.method: self.method.state_dict(),
+                # the method's part under its name (older checkpoints also hold "direct" / "morph": None)
+                self.cfg.method: self.method.state_dict(),
                 "python_rng": random.getstate(), "numpy_rng": np.random.get_state()}
         tmp = self.checkpoint_path.with_suffix(".tmp")
         torch.save(data, tmp)
