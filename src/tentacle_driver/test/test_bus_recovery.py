@@ -83,13 +83,13 @@ class LinkedBus:
             emu.close()
 
 
-@pytest.fixture
-
 def kill_seed(default: int) -> int:
     """The seed of a test's random kill moments: fixed, so a failure replays; another one is
     tried with TENTAMORPH_KILL_SEED=N (the seed is printed with the timings)."""
     return int(os.environ.get("TENTAMORPH_KILL_SEED", default))
 
+
+@pytest.fixture
 def linked(tmp_path, rig_core):
     made = []
 
