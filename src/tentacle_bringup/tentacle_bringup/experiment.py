@@ -29,21 +29,22 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tentacle_model.paths import EMULATION, VISION, InputNotFoundError, resolve_input, user_output_dir
+from tentacle_interfaces.contract import OUTCOME_NAMES
+from tentacle_model.paths import (DEFAULT_CAMERA_INFO, DEFAULT_PHYSICAL_CHAIN, EMULATION, TAG_CALIBRATION_FILE, VISION,
+                                  InputNotFoundError, resolve_input, user_output_dir)
 from tentacle_policy.artifact import ArtifactError, PolicyArtifact
 
 from .graphs import GRAPHS, GraphError, load_graph, parse_param_override
 from .runner import GraphRunner, RunnerError
 
-OUTCOME = {1: "reached", 2: "timeout", 3: "aborted"}
 EXCITATION_TIMEOUT_S = 600.0
 
 
-CAMERA_INFO = "config/vision/camera_info.yaml"
 TAG_MARGIN_M = 0.05  # half a tag and its quiet zone, plus the chain's width, around every point
 
 
-def camera_over_workspace(artifact: PolicyArtifact, camera_file: str = CAMERA_INFO, excitation: bool = False) -> dict:
+def camera_over_workspace(artifact: PolicyArtifact, camera_file: str = DEFAULT_CAMERA_INFO,
+                          excitation: bool = False) -> dict:
     """Where a lab puts the overhead camera for this policy: centred over the box the chain
     sweeps (the straight chain, which the calibration needs, and the policy's rollout on its
     model; with ``excitation``, also the model's poses along the excitation sequence) and high enough that the box plus ``TAG_MARGIN_M`` fits the image, at least the
@@ -77,8 +78,9 @@ def prepare(artifact: PolicyArtifact, graph: str, out: Path, seed: int, physical
                  "policy_node": {"policy": str(artifact.directory.resolve())}}
     if graph != "emulated":
         return overrides
+    from tentacle_sim import render_cli
     from tentacle_sim.physical_chain import sample_build
-    from tentacle_vision import calibrate_cli, render_cli
+    from tentacle_vision import calibrate_cli
 
     if build_file:  # a robot built before (e.g. the one a policy was re-tuned for), not a new one
         from tentacle_model import TendonDesign
@@ -97,7 +99,7 @@ def prepare(artifact: PolicyArtifact, graph: str, out: Path, seed: int, physical
     render_cli.main(["chain", "--angles", *["0"] * n, "--design", str(build_file), "--output", str(straight),
                      "--seed", str(seed), "--camera-x", repr(camera["camera_x"]), "--camera-y",
                      repr(camera["camera_y"]), "--height", repr(camera["camera_height"])])
-    calibration = out / "calibration" / "tag_calibration.yaml"
+    calibration = out / "calibration" / TAG_CALIBRATION_FILE
     code = calibrate_cli.main(["tags", "--image", str(straight), "--design", str(design_file),
                                "--output", str(calibration)])
     if code != 0:
@@ -221,7 +223,8 @@ def run(args) -> int:
                     end = client.wait_end(first + i, alive, timeout=args.episode_timeout)
                     k += 1
                     print(f"experiment: episode {k}/{len(kinds) * args.episodes} ({kind}): "
-                          f"{OUTCOME.get(end.outcome, end.outcome)}, final distance {end.final_distance * 1e3:.2f} mm "
+                          f"{OUTCOME_NAMES.get(end.outcome, end.outcome)}, "
+                          f"final distance {end.final_distance * 1e3:.2f} mm "
                           f"({time.monotonic() - t0:.0f} s)", flush=True)
         finally:
             client.close()
@@ -309,7 +312,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", help="run directory (default runs/experiment/<policy>_<graph>_seed<S>_<UTC> "
                                   "of the working directory)")
     ap.add_argument("--bags", help="where the bag goes (default bags/ of the working directory)")
-    ap.add_argument("--physical-chain", default="config/emulation/physical_chain.yaml",
+    ap.add_argument("--physical-chain", default=DEFAULT_PHYSICAL_CHAIN,
                     help="non-idealities of the emulated chain ('' = the ideal model)")
     ap.add_argument("--param", action="append", default=[], metavar="NODE.NAME:=VALUE",
                     help="override a node parameter, e.g. policy_node.settle_time_s:=0.2")

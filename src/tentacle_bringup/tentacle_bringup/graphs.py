@@ -31,8 +31,9 @@ from pathlib import Path
 from typing import Iterable, Mapping
 
 import yaml
+from tentacle_interfaces.contract import NAMESPACE
+from tentacle_model.yamlfile import read_yaml
 
-NAMESPACE = "/tentacle"
 SHARED = "*"            # the overrides key (and ``--param NAME:=V`` without a node) for every node
 _WILDCARD = "/**"       # the same in a ROS parameter file
 
@@ -180,10 +181,7 @@ def read_params_file(path: str | Path, graph: GraphSpec) -> dict[str, dict]:
     each holding ``ros__parameters``. A node not in the graph is an error (a typo would
     otherwise be ignored by every node).
     """
-    try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise GraphError(f"{path}: cannot read: {exc}") from None
+    data = read_yaml(path, "", GraphError) or {}
     if not isinstance(data, dict):
         raise GraphError(f"{path}: must map node names to {{ros__parameters: ...}}")
     out: dict[str, dict] = {}

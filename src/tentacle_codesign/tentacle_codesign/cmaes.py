@@ -26,7 +26,6 @@ import json
 import shutil
 from pathlib import Path
 
-import cma
 import numpy as np
 
 from .design_space import DesignSpace
@@ -94,6 +93,8 @@ def run_cmaes(config: dict, run_dir: str | Path, log=print) -> dict:
     space = DesignSpace(base, run_cfg.bounds, run_cfg.free)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    import cma  # here, not at the top: it takes 2 s to import, and most processes never search
+
     es = cma.CMAEvolutionStrategy(space.to_unit(), cm.sigma, {"bounds": [0.0, 1.0], "popsize": cm.popsize,
                                                                "seed": run_cfg.seed + 1, "verbose": -9})
     generations, best = [], None

@@ -29,10 +29,10 @@ import torch
 from torch import nn
 
 from tentacle_model import TendonDesign
+from tentacle_model.paths import POLICY_FORMAT as FORMAT
 
 from .training import load_policy, tolerance_evaluation
 
-FORMAT = "tentacle_codesign.policy/2"
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 

@@ -55,7 +55,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import cma
 import numpy as np
 import torch
 from torch import nn
@@ -339,6 +338,8 @@ def extract_design(proxy: Proxy, space: DesignSpace, joint_angles: torch.Tensor,
 
     x0 = np.clip(np.asarray(x0, dtype=np.float64), 0.0, 1.0)
     loss_start = float(mismatch(x0[None])[0])
+    import cma  # here, not at the top: it takes 2 s to import, and most processes never search
+
     es = cma.CMAEvolutionStrategy(x0, cfg.cma_sigma, {"bounds": [0.0, 1.0], "popsize": cfg.popsize,
                                                       "maxiter": cfg.cma_iterations, "seed": int(seed) + 1,
                                                       "verbose": -9, "verb_disp": 0, "verb_log": 0})

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import yaml
 
-from tentacle_model.paths import DESIGNS, DRIVER, InputNotFoundError, resolve_input, user_output_dir
-from tentacle_model.yamlfile import yaml_error_text
+from tentacle_model.paths import DEFAULT_DRIVER, DESIGNS, DRIVER, InputNotFoundError, resolve_input, user_output_dir
+from tentacle_model.yamlfile import read_yaml
 
 from . import control_table as ct
 
@@ -186,16 +186,7 @@ def _check(c: DriverConfig):
 
 def load(path: str | Path) -> DriverConfig:
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"config: cannot read {path}: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"config: {path} is not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"config: {path}: {yaml_error_text(exc)}") from None
+    data = read_yaml(path, "config", ConfigError)  # from_dict checks it is a mapping
     try:
         return from_dict(data, str(path))
     except ConfigError as exc:
@@ -234,7 +225,7 @@ def save_zero_offsets(path: str | Path, offsets) -> None:
     tmp.replace(path)
 
 
-DEFAULT_CONFIG = "config/driver/xm430_rig.yaml"  # shipped in the tentacle_driver share
+DEFAULT_CONFIG = DEFAULT_DRIVER  # config/driver/xm430_rig.yaml, shipped in the tentacle_driver share
 
 
 def resolve(value: str | Path, field: str = "config") -> Path:
@@ -283,12 +274,7 @@ def load_homed(config_path: str | Path) -> tuple[DriverConfig, Path | None]:
     path = homing_file(config_path)
     if not path.is_file():
         return cfg, None
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"homing file {path}: cannot read: {exc}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"homing file {path}: {yaml_error_text(exc)}") from None
+    data = read_yaml(path, "homing file", ConfigError)
     winches = data.get("winches") if isinstance(data, dict) else None
     if not isinstance(winches, list) or not all(isinstance(w, dict) and set(w) == {"id", "zero_offset"}
                                                 for w in winches):

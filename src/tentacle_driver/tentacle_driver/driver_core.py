@@ -375,10 +375,9 @@ class DriverCore:
             return False
 
     def _hold_and_enable(self, s: ServoState, k: int) -> bool:
-        """Goal = where it is (clamped into the limits: no goal leaves unclamped), then torque on;
+        """Goal = where it is (clamped into the limits by :meth:`_goal_raw`), then torque on;
         raises :class:`_ServoFault`."""
-        hold_angle, _ = clamp_to_limits([s.position], self.limits[[k]])
-        goal = self._goal_raw(s, float(hold_angle[0]))
+        goal = self._goal_raw(s, k, s.position)
         self._check(s, "goal position", self.packet.write4ByteTxRx(self.port, s.servo_id, 116, goal & 0xFFFFFFFF))
         self._check(s, "torque on", self.packet.write1ByteTxRx(self.port, s.servo_id, 64, 1))
         s.online = True
@@ -395,9 +394,10 @@ class DriverCore:
         else:
             s.back_at = self.wall_clock()
             s.recoveries += 1
+            hold = safety.ticks_to_winch(s.goal_ticks, s.zero_offset, s.direction)  # the goal just written
             self.log("info", f"{s.name} (ID {s.servo_id}): back at {_stamp(s.back_at)} (lost at "
                              f"{_stamp(s.lost_at)}), set up again, firmware v{s.firmware}; holding "
-                             f"θ_A = {float(hold_angle[0]):+.3f} rad until a new winch_commands")
+                             f"θ_A = {hold:+.3f} rad until a new winch_commands")
         return True
 
     # -- commands --------------------------------------------------------------------------
@@ -441,7 +441,13 @@ class DriverCore:
                                  "holding position")
         return self._hold, None
 
-    def _goal_raw(self, s: ServoState, angle: float) -> int:
+    def _goal_raw(self, s: ServoState, k: int, angle: float) -> int:
+        """The Goal Position register value for winch ``k`` at ``angle`` rad, clamped to its winch
+        limits: every goal the driver writes (commands, holds, set-up, shutdown) comes through
+        here, so this is the one clip before a motor, whatever the goal's origin (a command was
+        already clamped on arrival, but a hold or the overload rule starts from the servo's
+        present position, which may lie outside the limits)."""
+        angle = float(np.clip(angle, self.limits[k, 0], self.limits[k, 1]))
         ticks = safety.winch_to_ticks(angle, s.zero_offset, s.direction)
         s.goal_ticks = ticks
         return safety.clamp_goal_ticks(ticks - s.turn_offset)
@@ -458,7 +464,6 @@ class DriverCore:
         for k, s in enumerate(self.servos):
             if np.isnan(targets[k]) and s.ticks is not None:
                 targets[k] = self._hold[k] = s.position
-        targets, _ = clamp_to_limits(targets, self.limits)
         active = [k for k, s in enumerate(self.servos) if s.online and not s.hardware_error and s.ticks is not None]
         sw = self._sync_write
         sw.clearParam()
@@ -470,8 +475,7 @@ class DriverCore:
                 else:
                     targets[k] = safety.ticks_to_winch(s.resume_ticks, s.zero_offset, s.direction)
             target = safety.limit_overloaded(float(targets[k]), s.position, s.overload)
-            target = float(np.clip(target, self.limits[k, 0], self.limits[k, 1]))
-            sw.addParam(s.servo_id, list((self._goal_raw(s, target) & 0xFFFFFFFF).to_bytes(4, "little")))
+            sw.addParam(s.servo_id, list((self._goal_raw(s, k, target) & 0xFFFFFFFF).to_bytes(4, "little")))
         try:
             if self.port_problem:
                 self._reopen(now)
@@ -698,8 +702,8 @@ class DriverCore:
                     block = self._read_block(s)  # where it is now, not a cycle ago
                     if block is not None:
                         s.ticks = block["Present Position"] + s.turn_offset
-                    hold = float(np.clip(s.position, self.limits[k, 0], self.limits[k, 1]))
-                    self.packet.write4ByteTxRx(self.port, s.servo_id, 116, self._goal_raw(s, hold) & 0xFFFFFFFF)
+                    goal = self._goal_raw(s, k, s.position)
+                    self.packet.write4ByteTxRx(self.port, s.servo_id, 116, goal & 0xFFFFFFFF)
         except PORT_ERRORS as exc:  # gone: nothing more can be told to the servos
             self.log("warn", f"shutdown: port error: {_error_text(exc)}")
 

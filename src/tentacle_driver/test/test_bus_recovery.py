@@ -29,6 +29,7 @@ NAMES = ["winch_1", "winch_2"]
 ZEROS = (1000, 6000)
 TICKS_PER_RAD = 4096 / (2 * math.pi)
 BACK_WITHIN_S = 2.0  # both servos read and commanded again within this of the bus answering
+MEANWHILE_FRESH_S = 8.0  # the graph's watchdog (s): a command sent before a restart is fresh after it
 
 
 class VanishingEmulator(BusEmulator):
@@ -165,7 +166,9 @@ def test_pty_vanishes_mid_read_then_the_bus_returns_power_cycled(linked):
     # the way down: no stale winch_states, the link leads nowhere, commands are taken but not written
     core.set_command(NAMES, [1.5, 1.0])
     assert not any(run(core, 0.6))
-    assert "cannot open" in core.diagnostics()[0]["message"]
+    # the link leads to the closed pty's number: nothing there, or, where other programs open
+    # ptys (another test beside this one), already someone else's pty, which is never opened
+    assert re.search("cannot open|waiting for the path to be re-made", core.diagnostics()[0]["message"])
     core.set_command(NAMES, [1.5, 1.0])  # fresh (well within the watchdog) when the bus returns
 
     emu = bus.start()  # factory RAM, servos at their zero offsets
@@ -375,6 +378,12 @@ class Graph:
         if latency_ms is not None:
             text, n = re.subn(r"^usb_latency_timer_ms: *\S+", f"usb_latency_timer_ms: {latency_ms}", text, flags=re.M)
             assert n == 1
+        # A command sent while the bus is gone must still be fresh when it returns (the driver
+        # must hold anyway): a watchdog long enough for the emulator's restart, so the test stops
+        # sending before the restart and no command of its own can be delivered after the return
+        # (on a busy machine DDS hands a command over a few hundred ms late).
+        text, n = re.subn(r"^command_timeout_s: *\S+", f"command_timeout_s: {MEANWHILE_FRESH_S}", text, flags=re.M)
+        assert n == 1
         self.cfg.write_text(text)
         driver_config.save_zero_offsets(self.cfg, [300, 5000])
         self.link = tmp_path / "bus"
@@ -441,13 +450,11 @@ class Graph:
         while time.monotonic() < end:
             self.command(meanwhile)
             time.sleep(0.02)
+        t_last_command = time.monotonic()  # fresh for MEANWHILE_FRESH_S: still fresh when the bus answers
         emulator = self.start_emulator()
         n_restart = len(self.states)
-        deadline, last_command = time.monotonic() + 30, 0.0
-        while "bus_emulator: port" not in emulator.output():  # kept fresh until the bus answers
-            if time.monotonic() - last_command > 0.02:
-                self.command(meanwhile)
-                last_command = time.monotonic()
+        deadline = time.monotonic() + 30
+        while "bus_emulator: port" not in emulator.output():
             assert time.monotonic() < deadline, "the restarted emulator printed no port line"
             time.sleep(0.002)
         t_port = time.monotonic()
@@ -456,6 +463,7 @@ class Graph:
 
         t_back, first = ros.wait_for(lambda: self.both_since(n_restart), 10, "both servos back")
         took = t_back - t_port
+        assert t_back - t_last_command < MEANWHILE_FRESH_S, "the command of meanwhile went stale: the hold is untested"
         # the first goals are the present positions (θ_A = 0, the restarted servos' zero
         # offsets), not the command that came meanwhile: nothing moves until a new one
         ros.wait_for(lambda: time.monotonic() > t_back + 0.6, 5, "0.6 s of holding")

@@ -95,7 +95,7 @@ def test_save_zero_offsets_keeps_the_file(tmp_path):
 @pytest.mark.parametrize("text, problem", [
     (b"port: /dev/ttyUSB0\nwinches: [{id: 1\n", "not valid YAML: expected ',' or '}'"),
     (b"port:\n\t- 1\n", "not valid YAML: found character '\\t'"),
-    (b"\xff\xfe\x00", "is not a UTF-8 text file"),
+    (b"\xff\xfe\x00", "not a UTF-8 text file"),
 ])
 def test_a_broken_config_file_is_one_config_error_line_naming_it(tmp_path, text, problem):
     path = tmp_path / "rig.yaml"

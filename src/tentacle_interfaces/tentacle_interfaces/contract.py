@@ -23,6 +23,11 @@ Those names are the model's (:mod:`tentacle_model.names`: ``joint_names``, ``win
 ``winch_commands`` message (:mod:`tentacle_model.commands`): the pure model uses them with
 no ROS installed.
 
+The contract also owns the words of the ``episode`` topic (``EVENT_*``, ``OUTCOME_*`` and
+their names, :data:`OUTCOME_NAMES`): every module imports them from here, and a test
+(tentacle_bringup/test/test_vocabulary.py) fails on a copy of a topic type or an outcome
+anywhere else.
+
 Installed with the generated messages (``tentacle_interfaces.contract``, CMakeLists.txt),
 so every package's ROS side imports it without depending on another package's nodes. It
 imports nothing but the standard library: :func:`qos_profile` imports rclpy only when called.
@@ -103,6 +108,16 @@ SERVICES = {
     "policy_node/stop_episode": ("std_srvs/srv/Trigger", "policy node",
                                  "abort the running episode and drop the queued ones; the winches hold"),
 }
+
+# The vocabulary of an ``episode`` message (msg/Episode.msg), in plain Python so that the pure
+# code (the policy runtime, the bag analysis) speaks it without the generated message class. A
+# test checks each value against tentacle_interfaces.msg.Episode; nothing else may copy them.
+EVENT_START, EVENT_END = 0, 1
+OUTCOME_NONE, OUTCOME_REACHED, OUTCOME_TIMEOUT, OUTCOME_ABORTED = 0, 1, 2, 3
+# value -> the name reports, logs and the policy runtime use ("none": an EVENT_START's outcome)
+OUTCOME_NAMES = {OUTCOME_NONE: "none", OUTCOME_REACHED: "reached", OUTCOME_TIMEOUT: "timeout",
+                 OUTCOME_ABORTED: "aborted"}
+OUTCOME_VALUES = {name: value for value, name in OUTCOME_NAMES.items()}
 
 # What the recorder takes by default: the contract's topics but the camera streams.
 # TF is left out too: every state it shows is in joint_states and the design (replay recomputes it).

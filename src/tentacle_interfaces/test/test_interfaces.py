@@ -48,3 +48,20 @@ def test_episode_constants():
                 Episode.OUTCOME_ABORTED}) == 4
     e = Episode(id=7, event=Episode.EVENT_END, closed_loop=True, policy_id="p", final_distance=0.01)
     assert e.goal.x == 0.0 and e.stamp.sec == 0
+
+
+def test_the_contract_spells_the_episode_constants_of_the_message():
+    # The pure code (policy runtime, bag analysis, reports) uses the contract's copy-free words;
+    # they must be the generated message's, every OUTCOME_*/EVENT_* constant of it and no other.
+    from tentacle_interfaces.msg import Episode
+
+    from tentacle_interfaces import contract
+
+    generated = {n: getattr(Episode, n) for n in dir(Episode) if n.startswith(("OUTCOME_", "EVENT_"))}
+    assert generated == {n: getattr(contract, n) for n in generated}
+    assert {n for n in vars(contract) if n.startswith(("OUTCOME_", "EVENT_"))} - set(generated) == \
+        {"OUTCOME_NAMES", "OUTCOME_VALUES"}
+    assert sorted(contract.OUTCOME_NAMES) == sorted(v for n, v in generated.items() if n.startswith("OUTCOME_"))
+    assert all(contract.OUTCOME_NAMES[getattr(Episode, "OUTCOME_" + name.upper())] == name
+               for name in contract.OUTCOME_NAMES.values())
+    assert contract.OUTCOME_VALUES == {name: value for value, name in contract.OUTCOME_NAMES.items()}

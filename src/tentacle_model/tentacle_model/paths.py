@@ -18,6 +18,11 @@ Inputs: :func:`resolve_input`. A value naming a file or directory is used like t
 The first candidate that exists wins; none existing is an :class:`InputNotFoundError`
 naming the parameter and every place looked.
 
+Names: the default file of each kind (``DESIGN_FILE``, ``CAMERA_INFO_FILE``, ..., and
+``DEFAULT_*``, their shipped repository paths) and the exported policy's file names and
+format id (``POLICY_FILE``, ``POLICY_FORMAT``) are spelled here once; every package imports
+them (tentacle_bringup/test/test_vocabulary.py fails on a copy).
+
 Outputs: :func:`user_output_dir`. The recordings and run directories of a session
 (``bags``, ``runs``) go under the working directory, as ``ros2 bag record`` does. State
 that outlives a session and belongs to the machine (the driver's homing offsets, camera
@@ -36,6 +41,36 @@ POLICIES = ("tentacle_policy", "config/policies")
 DRIVER = ("tentacle_driver", "config/driver")
 EMULATION = ("tentacle_sim", "config/emulation")
 VISION = ("tentacle_vision", "config/vision")
+
+# Default file names: the one spelling of each (a node's default parameter, a command's default
+# argument, where a calibration is written). A shipped default is ``f"{folder}/{name}"``, its
+# repository path, which resolve_input finds from any working directory.
+DESIGN_FILE = "paper_initial.yaml"  # in DESIGNS: the paper's initial design
+CAMERA_INFO_FILE = "camera_info.yaml"  # in VISION, or written by tentacle-vision-calibrate intrinsics
+TAGS_FILE = "tags.yaml"  # in VISION: the tag map
+BOARD_FILE = "charuco_board.yaml"  # in VISION: the intrinsics calibration board
+TAG_CALIBRATION_FILE = "tag_calibration.yaml"  # in VISION, or written by tentacle-vision-calibrate tags
+DRIVER_FILE = "xm430_rig.yaml"  # in DRIVER: the rig's servos
+PHYSICAL_CHAIN_FILE = "physical_chain.yaml"  # in EMULATION: the emulated chain's non-idealities
+POLICY_FILE = "policy.json"  # an exported policy directory's metadata (its weights: policy_file)
+POLICY_WEIGHTS_FILE = "policy.pt"  # the weights when policy.json names none
+# The format id of an exported policy's policy.json (tentacle_codesign.export writes it,
+# tentacle_policy.artifact reads it): here, in the one package both depend on.
+POLICY_FORMAT = "tentacle_codesign.policy/2"
+
+
+def shipped(kind: tuple[str, str], name: str) -> str:
+    """The repository path of a shipped file: ``shipped(VISION, TAGS_FILE)`` is ``config/vision/tags.yaml``."""
+    return f"{kind[1]}/{name}"
+
+
+DEFAULT_DESIGN = shipped(DESIGNS, DESIGN_FILE)
+DEFAULT_CAMERA_INFO = shipped(VISION, CAMERA_INFO_FILE)
+DEFAULT_TAGS = shipped(VISION, TAGS_FILE)
+DEFAULT_BOARD = shipped(VISION, BOARD_FILE)
+DEFAULT_TAG_CALIBRATION = shipped(VISION, TAG_CALIBRATION_FILE)
+DEFAULT_DRIVER = shipped(DRIVER, DRIVER_FILE)
+DEFAULT_PHYSICAL_CHAIN = shipped(EMULATION, PHYSICAL_CHAIN_FILE)
 
 SESSION_KINDS = ("bags", "runs")  # written under the working directory
 STATE_KINDS = ("driver", "vision")  # written under $TENTAMORPH_HOME

@@ -51,3 +51,21 @@ def test_user_output_dir(tmp_path, monkeypatch):
     assert not (tmp_path / "tm").exists()  # a place, not created
     with pytest.raises(ValueError, match="kind: must be one of"):
         user_output_dir("share")
+
+
+def test_every_named_default_is_shipped_where_its_kind_says(tmp_path, monkeypatch):
+    # The default file names are spelled once, in tentacle_model.paths; each names a shipped file.
+    import json
+
+    from tentacle_model import paths
+
+    monkeypatch.chdir(tmp_path)  # found in the share, not in a working directory that happens to hold it
+    for kind, name in ((paths.DESIGNS, paths.DESIGN_FILE), (paths.VISION, paths.CAMERA_INFO_FILE),
+                       (paths.VISION, paths.TAGS_FILE), (paths.VISION, paths.BOARD_FILE),
+                       (paths.VISION, paths.TAG_CALIBRATION_FILE), (paths.DRIVER, paths.DRIVER_FILE),
+                       (paths.EMULATION, paths.PHYSICAL_CHAIN_FILE)):
+        path = paths.shipped(kind, name)
+        assert path in vars(paths).values(), path  # it has its DEFAULT_* name
+        assert resolve_input(path, *kind, accept=Path.is_file) == share_dir(kind[0]) / path
+    shipped_policy = resolve_input("e2_stage1_rig", *POLICIES) / paths.POLICY_FILE
+    assert json.loads(shipped_policy.read_text())["format"] == paths.POLICY_FORMAT

@@ -37,12 +37,12 @@ from pathlib import Path
 
 import numpy as np
 
+from tentacle_interfaces.contract import EVENT_END, EVENT_START, OUTCOME_NAMES
 from tentacle_model import TendonDesign, end_effector, solve
 from tentacle_model.commands import clamp_to_limits
 from tentacle_policy.excitation import EXCITATION_NAME
 from tentacle_policy.analysis_report import plot_distances, plot_histograms, plot_rollouts, write_csv, write_report
-from tentacle_policy.bag_reader import (EVENT_END, EVENT_START, MODES, OUTCOMES, AnalysisError, BagData, design_at,
-                                        read_bag)
+from tentacle_policy.bag_reader import MODES, AnalysisError, BagData, design_at, read_bag
 # re-exported: importable from here as before the split
 from tentacle_policy.analysis_report import PAPER_TABLE1, PAPER_TABLE2, format_tables  # noqa: F401
 from tentacle_policy.bag_reader import MCAP_MAGIC, REQUIRED, TYPES, EpisodeEvent, Series  # noqa: F401
@@ -123,7 +123,7 @@ def pair_episodes(bag: BagData) -> list[Episode]:
                 bag.notes.append(f"{bag.path}: END of episode {e.id} without its START, ignored")
                 continue
             ep = open_.pop(e.id)
-            ep.t_end, ep.outcome = e.t, OUTCOMES.get(e.outcome, f"outcome_{e.outcome}")
+            ep.t_end, ep.outcome = e.t, OUTCOME_NAMES.get(e.outcome, f"outcome_{e.outcome}")
             ep.published_distance_m = e.final_distance
             episodes.append(ep)
         else:

@@ -28,9 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from tentacle_model import DesignError, TendonDesign, end_effector, solve
-from tentacle_model.paths import POLICIES, InputNotFoundError, input_candidates, resolve_input
+from tentacle_model.paths import (POLICIES, POLICY_FILE, POLICY_FORMAT, POLICY_WEIGHTS_FILE, InputNotFoundError,
+                                  input_candidates, resolve_input)
 
-FORMAT = "tentacle_codesign.policy/2"
+FORMAT = POLICY_FORMAT  # the format id the exporter writes (one definition, in tentacle_model.paths)
 OBSERVATION_PARTS = ("joint_angles", "winch_angles", "end_effector", "goal")
 ACTION_MODES = ("increment", "absolute")
 
@@ -45,10 +46,10 @@ def resolve_policy(value: str) -> Path:
     then the ``tentacle_policy`` share; a bare name also under ``config/policies`` of each)."""
     try:
         return resolve_input(value, *POLICIES, field="policy",
-                             accept=lambda d: (d / "policy.json").is_file())
+                             accept=lambda d: (d / POLICY_FILE).is_file())
     except InputNotFoundError:
         looked = ", ".join(map(str, input_candidates(value, *POLICIES)))
-        raise ArtifactError(f"policy: {value!r} is neither a directory holding policy.json nor a policy "
+        raise ArtifactError(f"policy: {value!r} is neither a directory holding {POLICY_FILE} nor a policy "
                             f"name (looked in {looked})") from None
 
 
@@ -89,7 +90,7 @@ class PolicyArtifact:
     """
 
     def __init__(self, directory: Path, meta: dict, module, policy_digest: str):
-        src = directory / "policy.json"
+        src = directory / POLICY_FILE
         self.directory, self.meta, self._module = directory, meta, module
         if meta.get("format") != FORMAT:
             raise ArtifactError(f"{src}: field format must be {FORMAT!r} (re-export the policy, or "
@@ -185,14 +186,14 @@ class PolicyArtifact:
         hand-off latency). Raises ArtifactError.
         """
         directory = resolve_policy(str(path_or_name))
-        src = directory / "policy.json"
+        src = directory / POLICY_FILE
         try:
             meta = json.loads(src.read_text(encoding="utf-8"))
         except (OSError, ValueError) as exc:
             raise ArtifactError(f"{src}: not readable as JSON: {exc}") from None
         if not isinstance(meta, dict):
             raise ArtifactError(f"{src}: must hold a JSON object")
-        pt = directory / str(meta.get("policy_file", "policy.pt"))
+        pt = directory / str(meta.get("policy_file", POLICY_WEIGHTS_FILE))
         try:
             blob = pt.read_bytes()
         except OSError as exc:

@@ -1,10 +1,10 @@
 """Reading recorded bags for the replay analysis: per-topic time series, designs, episode events.
 
-Pure: numpy, rosbags, mcap and tentacle_model (a design topic's messages are checked with
-``tentacle_ros.convert.design_from_msg``, which imports the ROS message classes);
-no rclpy. The bags are read with an
-independent reader, ``rosbags.highlevel.AnyReader``, whose message types are rebuilt from
-the schemas in the bag itself, so the analysis checks what was written, not what our own
+Pure: numpy, rosbags, mcap, tentacle_model and the topic contract (``tentacle_interfaces.contract``:
+the topic types it checks, the episode events and outcomes; a design topic's messages are checked
+with ``tentacle_ros.convert.design_from_msg``, which imports the ROS message classes); no rclpy.
+The bags are read with an independent reader, ``rosbags.highlevel.AnyReader``, whose message
+types are rebuilt from the schemas in the bag itself, so the analysis checks what was written, not what our own
 code believes it wrote. A bag is a rosbag2 directory (``NAME/metadata.yaml`` +
 ``NAME/NAME_0.mcap``, what the recorder writes) or a single MCAP file (older recordings in
 ``bags/``). A killed recorder's bag (no MCAP summary, no metadata.yaml) is mended into a
@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from tentacle_interfaces.contract import TOPICS
 from tentacle_model import DesignError, TendonDesign
 from tentacle_model.names import joint_names, winch_names
 from tentacle_policy.bag_dir import recover_bag
@@ -45,18 +46,9 @@ from tentacle_policy.mcap_writer import MAGIC as MCAP_MAGIC
 from tentacle_policy.mcap_writer import recover
 
 MODES = ("open", "closed")  # an episode's mode: its events' closed_loop False, True
-OUTCOMES = {0: "none", 1: "reached", 2: "timeout", 3: "aborted"}
-EVENT_START, EVENT_END = 0, 1
-
-TYPES = {  # topic (last name component) -> contract type
-    "winch_commands": "sensor_msgs/msg/JointState",
-    "winch_states": "sensor_msgs/msg/JointState",
-    "joint_states": "sensor_msgs/msg/JointState",
-    "true_joint_states": "sensor_msgs/msg/JointState",
-    "end_effector": "geometry_msgs/msg/PointStamped",
-    "episode": "tentacle_interfaces/msg/Episode",
-    "design": "tentacle_interfaces/msg/TendonDesign",
-}
+# topic (last name component) -> its contract type: the topics the analysis reads
+TYPES = {name: TOPICS[name].type for name in ("winch_commands", "winch_states", "joint_states",
+                                              "true_joint_states", "end_effector", "episode", "design")}
 REQUIRED = ("episode", "joint_states")
 
 

@@ -32,6 +32,7 @@ import itertools
 import numpy as np
 
 from tentacle_model import TendonDesign
+from tentacle_model.checks import check_number
 
 EXCITATION_NAME = "excitation"
 
@@ -48,10 +49,8 @@ def excitation_plan(design: TendonDesign, levels: int = 6, fraction: float = 0.9
 
     Raises ValueError (naming the argument) for ``levels`` < 1 or ``fraction`` outside (0, 1].
     """
-    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or levels < 1:
-        raise ValueError(f"levels: must be an integer >= 1, got {levels!r}")
-    if not (isinstance(fraction, (int, float)) and 0.0 < fraction <= 1.0):
-        raise ValueError(f"fraction: must be a number in (0, 1], got {fraction!r}")
+    levels = check_number("levels", levels, int, minimum=1)
+    fraction = check_number("fraction", fraction, positive=True, maximum=1.0)
     m = design.num_winches
     top = fraction * saturation_angles(design)
     f = np.linspace(0.0, 1.0, levels + 1)

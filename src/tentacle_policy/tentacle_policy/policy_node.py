@@ -58,10 +58,8 @@ from tentacle_ros.convert import design_from_msg, winch_command
 
 from .artifact import ArtifactError, PolicyArtifact
 from .excitation import excitation_id, excitation_plan
-from .runtime import ABORTED, REACHED, TIMEOUT, Episode, Inputs, StepTiming
+from .runtime import ABORTED, Episode, Inputs, StepTiming
 
-OUTCOMES = {REACHED: EpisodeMsg.OUTCOME_REACHED, TIMEOUT: EpisodeMsg.OUTCOME_TIMEOUT,
-            ABORTED: EpisodeMsg.OUTCOME_ABORTED}
 SETTLE_TICK_S = 0.01  # how often the settle rule is checked (steps last >= settle_time_s = 0.15 s)
 
 
@@ -323,8 +321,10 @@ class PolicyNode(Node):
             self._end(*out.ended)
 
     def _command(self, command: np.ndarray) -> None:
-        safe = self.artifact.checked(command)  # the last gate before a motor
-        self.cmd_pub.publish(winch_command(safe, self.get_clock().now().to_msg(), self.winch_names))
+        # Already checked, once, in this process: every command of an Episode is the artifact's
+        # (act / checked: finite, inside the winch limits; the start state clipped at load). The
+        # driver clamps again in its own process, before the Goal Position register.
+        self.cmd_pub.publish(winch_command(command, self.get_clock().now().to_msg(), self.winch_names))
         self.stats["commands"] += 1
 
     def _end(self, outcome: str, dist: float, reason: str) -> None:
@@ -333,7 +333,7 @@ class PolicyNode(Node):
             self._event(EpisodeMsg.EVENT_START, EpisodeMsg.OUTCOME_NONE, 0.0)
         if math.isnan(dist) and self.inputs.end_effector is not None:
             dist = float(np.linalg.norm(self.inputs.end_effector - ep.goal))
-        self._event(EpisodeMsg.EVENT_END, OUTCOMES[outcome], dist)
+        self._event(EpisodeMsg.EVENT_END, contract.OUTCOME_VALUES[outcome], dist)
         self.stats["episodes"] += 1
         self.stats["settle_timeouts"] += ep.settle_timeouts
         self.last_outcome = f"episode {self.episode_id}: {outcome}, {dist * 1e3:.2f} mm ({reason})"

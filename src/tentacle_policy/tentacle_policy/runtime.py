@@ -27,10 +27,14 @@ import math
 from collections import deque
 
 import numpy as np
+from tentacle_interfaces.contract import OUTCOME_ABORTED, OUTCOME_NAMES, OUTCOME_REACHED, OUTCOME_TIMEOUT
 
 from .artifact import PolicyArtifact
 
-REACHED, TIMEOUT, ABORTED = "reached", "timeout", "aborted"
+# How an episode ends: the names of the episode message's outcomes (the contract's)
+REACHED = OUTCOME_NAMES[OUTCOME_REACHED]
+TIMEOUT = OUTCOME_NAMES[OUTCOME_TIMEOUT]
+ABORTED = OUTCOME_NAMES[OUTCOME_ABORTED]
 TIMER_JITTER_S = 0.002  # how early an rclpy timer tick may come on a loaded machine
 
 

@@ -19,12 +19,11 @@ Imports rclpy: only node modules use it.
 """
 from __future__ import annotations
 
-import math
-
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
+from tentacle_model.checks import KIND_WORDS, number_fits, number_rule
 
-_TYPE_WORDS = {bool: "true or false", int: "an integer", float: "a finite number", str: "a string"}
+_TYPE_WORDS = {bool: "true or false", str: "a string", **KIND_WORDS}
 
 
 class ParameterError(ValueError):
@@ -111,21 +110,11 @@ def _kind(value) -> type:
 def _fits(value, kind, minimum, maximum, positive) -> bool:
     if kind is bool or kind is str:
         return isinstance(value, kind)
-    if isinstance(value, bool) or not isinstance(value, (int,) if kind is int else (int, float)):
-        return False
-    return (math.isfinite(value) and (minimum is None or value >= minimum)
-            and (maximum is None or value <= maximum) and (not positive or value > 0))
+    return number_fits(value, kind, minimum, maximum, positive)
 
 
 def _rule(kind, item_type, minimum, maximum, positive) -> str:
-    """The rule in words, e.g. 'a finite number > 0 and <= 1000'."""
-    words = _TYPE_WORDS[item_type if kind is list else kind]
-    bounds = ([f">= {_number(minimum)}"] if minimum is not None else []) + (["> 0"] if positive else []) \
-        + ([f"<= {_number(maximum)}"] if maximum is not None else [])
-    if bounds:
-        words += " " + " and ".join(bounds)
+    """The rule in words, e.g. 'a finite number > 0 and <= 1000' (numbers: tentacle_model.checks)."""
+    one = item_type if kind is list else kind
+    words = number_rule(one, minimum, maximum, positive) if one in (int, float) else _TYPE_WORDS[one]
     return f"a list, each item {words}" if kind is list else words
-
-
-def _number(x) -> str:
-    return f"{x:g}" if isinstance(x, float) else str(x)

@@ -130,11 +130,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from tentacle_model import DesignError, TendonDesign, solve
+from tentacle_model.checks import check_number
 from tentacle_model.paths import DESIGNS, resolve_inputs
-from tentacle_model.yamlfile import yaml_error_text
+from tentacle_model.yamlfile import read_yaml
 
 __all__ = ["NonIdealityError", "Capstan", "JointFriction", "TendonStretch", "NonlinearBand", "Backlash",
            "ProfileLag", "NonIdealities", "sample_build", "ChainState", "PhysicalChain", "main"]
@@ -297,15 +297,7 @@ class NonIdealities:
 
     @classmethod
     def from_yaml(cls, path) -> "NonIdealities":
-        try:
-            with open(path, encoding="utf-8") as fh:
-                data = yaml.safe_load(fh)
-        except OSError as exc:
-            raise NonIdealityError(f"physical_chain: cannot read {path}: {exc.strerror}") from None
-        except UnicodeDecodeError as exc:
-            raise NonIdealityError(f"physical_chain: {path}: not a UTF-8 text file ({exc.reason})") from None
-        except yaml.YAMLError as exc:
-            raise NonIdealityError(f"physical_chain: {path}: {yaml_error_text(exc)}") from None
+        data = read_yaml(path, "physical_chain", NonIdealityError)  # from_dict checks it is a mapping
         try:
             return cls.from_dict(data, str(path))
         except NonIdealityError as exc:
@@ -342,9 +334,7 @@ def sample_build(design: TendonDesign, radius_tol: float = 1e-4, length_tol: flo
                       ("pre_elongation_tol", pre_elongation_tol)):
         if not (_is_number(tol) and tol >= 0):
             raise ValueError(f"{name}: must be a finite number >= 0 (m), got {tol!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
-    rng = np.random.default_rng(int(seed))
+    rng = np.random.default_rng(check_number("seed", seed, int, minimum=0))
     m, n = design.num_winches, design.num_joints
 
     def err(tol, shape):

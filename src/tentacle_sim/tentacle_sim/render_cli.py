@@ -18,7 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from tentacle_model.paths import DESIGNS, VISION, resolve_inputs
+from tentacle_model.paths import (DEFAULT_BOARD, DEFAULT_CAMERA_INFO, DEFAULT_DESIGN, DEFAULT_TAGS, DESIGNS, VISION,
+                                  resolve_inputs)
 
 from tentacle_vision.calibration import BoardSpec
 from tentacle_vision.camera import CameraModel
@@ -55,9 +56,9 @@ def main(argv=None) -> int:
     c.add_argument("--angles", type=float, nargs="+", help="joint angles θ_J, rad")
     c.add_argument("--trajectory", help="CSV t,joint_1,...")
     c.add_argument("--output", required=True, help=".png/.jpg file, a folder, or .avi video")
-    c.add_argument("--camera", default="config/vision/camera_info.yaml")
-    c.add_argument("--tags", default="config/vision/tags.yaml")
-    c.add_argument("--design", default="config/designs/paper_initial.yaml")
+    c.add_argument("--camera", default=DEFAULT_CAMERA_INFO)
+    c.add_argument("--tags", default=DEFAULT_TAGS)
+    c.add_argument("--design", default=DEFAULT_DESIGN)
     c.add_argument("--height", type=float, default=0.6)
     c.add_argument("--camera-x", type=float, default=0.17)
     c.add_argument("--camera-y", type=float, default=0.0)
@@ -66,12 +67,12 @@ def main(argv=None) -> int:
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--fps", type=float, default=30.0, help="frame rate of a video output")
     b = sub.add_parser("board")
-    b.add_argument("--board", default="config/vision/charuco_board.yaml")
+    b.add_argument("--board", default=DEFAULT_BOARD)
     b.add_argument("--output", required=True)
     b.add_argument("--px-per-square", type=int, default=200)
     v = sub.add_parser("board-views")
-    v.add_argument("--board", default="config/vision/charuco_board.yaml")
-    v.add_argument("--camera", default="config/vision/camera_info.yaml")
+    v.add_argument("--board", default=DEFAULT_BOARD)
+    v.add_argument("--camera", default=DEFAULT_CAMERA_INFO)
     v.add_argument("--output", required=True, help="folder")
     v.add_argument("--count", type=int, default=12)
     v.add_argument("--seed", type=int, default=0)

@@ -29,7 +29,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from tentacle_interfaces import contract
 from tentacle_model.frames import CAMERA_OPTICAL_FRAME
 from tentacle_model.names import joint_names
-from tentacle_model.paths import DESIGNS, VISION, resolve_inputs
+from tentacle_model.paths import DEFAULT_CAMERA_INFO, DEFAULT_DESIGN, DEFAULT_TAGS, DESIGNS, VISION, resolve_inputs
 from tentacle_ros.node_main import spin_node
 from tentacle_ros.params import declare
 
@@ -42,9 +42,9 @@ class RenderPublisher(Node):
     def __init__(self):
         super().__init__("render_publisher")
         p = {name: declare(self, name, default, description, **rule) for name, default, description, rule in (
-            ("camera_info_file", "config/vision/camera_info.yaml", "camera intrinsics YAML", {}),
-            ("tags_file", "config/vision/tags.yaml", "tag map YAML (tag ids, sizes, poses on the links)", {}),
-            ("design_file", "config/designs/paper_initial.yaml", "design YAML of the rendered chain", {}),
+            ("camera_info_file", DEFAULT_CAMERA_INFO, "camera intrinsics YAML", {}),
+            ("tags_file", DEFAULT_TAGS, "tag map YAML (tag ids, sizes, poses on the links)", {}),
+            ("design_file", DEFAULT_DESIGN, "design YAML of the rendered chain", {}),
             ("camera_height", 0.6, "height of the optical centre above the table", {"unit": "m", "positive": True}),
             ("camera_x", 0.17, "camera position x in frame base", {"unit": "m"}),
             ("camera_y", 0.0, "camera position y in frame base", {"unit": "m"}),

@@ -62,7 +62,7 @@ from tentacle_model.commands import CommandError
 from tentacle_model.design import DesignError, TendonDesign
 from tentacle_model.frames import BASE_FRAME
 from tentacle_model.names import joint_names, winch_names
-from tentacle_model.paths import DESIGNS, InputNotFoundError, resolve_input
+from tentacle_model.paths import DEFAULT_DESIGN, DESIGNS, InputNotFoundError, resolve_input
 from tentacle_ros.chain_tf import ChainTf
 from tentacle_ros.convert import design_from_msg, design_to_msg
 from tentacle_ros.node_main import DropLog, all_finite, spin_node
@@ -70,7 +70,6 @@ from tentacle_ros.params import ParameterError, declare
 from tentacle_ros.topic_owner import TopicOwner
 from .sim_chain import SimTentacle, tendon_paths
 
-DEFAULT_DESIGN = "config/designs/paper_initial.yaml"
 MAX_RATE = 10000.0  # Hz: far beyond what an rclpy timer ticks (see bench/bench_sim_node.py)
 WARN_PERIOD = 1.0  # s between repeated warnings of one kind
 TAUT = 1e-9  # m: a tendon with less slack than this is drawn taut

@@ -26,7 +26,8 @@ from pathlib import Path
 import cv2
 
 from tentacle_model import TendonDesign
-from tentacle_model.paths import DESIGNS, VISION, resolve_inputs, user_output_dir
+from tentacle_model.paths import (CAMERA_INFO_FILE, DEFAULT_BOARD, DEFAULT_CAMERA_INFO, DEFAULT_DESIGN, DEFAULT_TAGS,
+                                  DESIGNS, TAG_CALIBRATION_FILE, VISION, resolve_inputs, user_output_dir)
 
 from .calibration import BoardSpec, CalibrationError, calibrate_intrinsics, calibrate_tags
 from .camera import CameraError, CameraModel
@@ -37,7 +38,7 @@ def _resolve_files(args) -> None:
     """Inputs found from any directory, the output defaulted outside any share (module docstring)."""
     resolve_inputs(vars(args), {"board": VISION, "camera": VISION, "tags": VISION, "design": DESIGNS}, "--{}")
     if not args.output:
-        name = "camera_info.yaml" if args.command == "intrinsics" else "tag_calibration.yaml"
+        name = CAMERA_INFO_FILE if args.command == "intrinsics" else TAG_CALIBRATION_FILE
         args.output = str(user_output_dir("vision") / name)
 
 
@@ -53,16 +54,17 @@ def main(argv=None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("intrinsics", help="camera intrinsics from ChArUco board views")
     p.add_argument("--images", required=True, help="glob of the board images")
-    p.add_argument("--board", default="config/vision/charuco_board.yaml")
-    p.add_argument("--output", help="camera_info YAML to write (default $TENTAMORPH_HOME/vision/camera_info.yaml)")
+    p.add_argument("--board", default=DEFAULT_BOARD)
+    p.add_argument("--output", help=f"camera_info YAML to write (default $TENTAMORPH_HOME/vision/{CAMERA_INFO_FILE})")
     p.add_argument("--name", default="overhead", help="camera_name in the YAML")
     p.add_argument("--fit-k3", action="store_true", help="also fit k3 (default: k3 = 0)")
     t = sub.add_parser("tags", help="tag offsets and base frame from one straight capture")
     t.add_argument("--image", required=True, nargs="+", help="one or more frames of the still, straight chain")
-    t.add_argument("--camera", default="config/vision/camera_info.yaml")
-    t.add_argument("--tags", default="config/vision/tags.yaml")
-    t.add_argument("--design", default="config/designs/paper_initial.yaml")
-    t.add_argument("--output", help="calibration YAML to write (default $TENTAMORPH_HOME/vision/tag_calibration.yaml)")
+    t.add_argument("--camera", default=DEFAULT_CAMERA_INFO)
+    t.add_argument("--tags", default=DEFAULT_TAGS)
+    t.add_argument("--design", default=DEFAULT_DESIGN)
+    t.add_argument("--output",
+                   help=f"calibration YAML to write (default $TENTAMORPH_HOME/vision/{TAG_CALIBRATION_FILE})")
     args = parser.parse_args(argv)
     try:
         _resolve_files(args)

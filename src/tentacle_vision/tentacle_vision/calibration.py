@@ -7,8 +7,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
 from scipy.optimize import least_squares
+
+from tentacle_model.checks import check_number
+from tentacle_model.yamlfile import read_yaml_mapping
 
 from . import geometry as g
 from .camera import CameraModel
@@ -34,9 +36,7 @@ class BoardSpec:
 
     def __post_init__(self):
         for f in ("squares_x", "squares_y"):
-            v = getattr(self, f)
-            if not isinstance(v, int) or v < 3:
-                raise LayoutError(f"board.{f}: must be an integer >= 3, got {v!r}")
+            check_number(f"board.{f}", getattr(self, f), int, minimum=3, error=LayoutError)
         if not 0 < self.marker_length < self.square_length:
             raise LayoutError(f"board.marker_length: must be in (0, square_length = {self.square_length}), "
                               f"got {self.marker_length!r}")
@@ -45,7 +45,7 @@ class BoardSpec:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> "BoardSpec":
-        d = yaml.safe_load(Path(path).read_text()) or {}
+        d = read_yaml_mapping(path, "board", LayoutError)
         unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
         if unknown:
             raise LayoutError(f"board {path}: unknown fields {sorted(unknown)}")

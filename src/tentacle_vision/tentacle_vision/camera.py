@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .yamlio import read_yaml
+from tentacle_model.yamlfile import read_yaml_mapping
 
 
 class CameraError(ValueError):
@@ -133,7 +133,7 @@ class CameraModel:
     @classmethod
     def from_yaml(cls, path: str | Path) -> "CameraModel":
         path = Path(path)
-        data = read_yaml(path, "camera_info file", CameraError)
+        data = read_yaml_mapping(path, "camera_info file", CameraError)
         return cls.from_dict(data, source=str(path))
 
     def to_yaml(self, path: str | Path, comment: str = "") -> None:

@@ -57,7 +57,8 @@ from tentacle_model.frames import BASE_FRAME, CAMERA_OPTICAL_FRAME, inverse_tran
 from tentacle_model.names import joint_names
 from tentacle_ros.node_main import DropLog, all_finite, spin_node
 from tentacle_ros.params import declare
-from tentacle_model.paths import DESIGNS, VISION, resolve_inputs
+from tentacle_model.paths import (DEFAULT_CAMERA_INFO, DEFAULT_DESIGN, DEFAULT_TAG_CALIBRATION, DEFAULT_TAGS, DESIGNS,
+                                  VISION, resolve_inputs)
 from tentacle_ros.chain_tf import ChainTf, static_publisher, transform
 from tentacle_ros.topic_owner import TopicOwner
 
@@ -109,11 +110,11 @@ class JointEstimatorNode(Node):
             ("frame_rate", 30.0, "playback pace of files (0 = as fast as processed)", {"unit": "Hz", "minimum": 0.0}),
             ("wait_for_subscribers", 0, "before the first frame of its own source, wait for this many "
              "joint_states subscribers", {"minimum": 0}),
-            ("camera_info_file", "config/vision/camera_info.yaml", "camera intrinsics YAML ('' = the "
+            ("camera_info_file", DEFAULT_CAMERA_INFO, "camera intrinsics YAML ('' = the "
              "camera_info topic, source topic only)", {}),
-            ("tags_file", "config/vision/tags.yaml", "tag map YAML", {}),
-            ("calibration_file", "config/vision/tag_calibration.yaml", "tag calibration YAML", {}),
-            ("design_file", "config/designs/paper_initial.yaml", "design YAML of the observed chain", {}),
+            ("tags_file", DEFAULT_TAGS, "tag map YAML", {}),
+            ("calibration_file", DEFAULT_TAG_CALIBRATION, "tag calibration YAML", {}),
+            ("design_file", DEFAULT_DESIGN, "design YAML of the observed chain", {}),
             ("frame_id", CAMERA_OPTICAL_FRAME, "frame_id of the images it publishes (the TF frame of /tf_static)", {}),
             ("debug_image", False, "also publish image_annotated", {}))}
         if p["source"] not in ("topic", "device", "video", "images"):

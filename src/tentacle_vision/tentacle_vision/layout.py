@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .yamlio import read_yaml
+from tentacle_model.yamlfile import read_yaml_mapping
 
 
 class LayoutError(ValueError):
@@ -140,9 +140,7 @@ class TagLayout:
     @classmethod
     def from_yaml(cls, path: str | Path) -> "TagLayout":
         path = Path(path)
-        d = read_yaml(path, "tag map", LayoutError)
-        if not isinstance(d, dict):
-            raise LayoutError(f"tag map {path}: expected a mapping")
+        d = read_yaml_mapping(path, "tag map", LayoutError)
         for key in ("dictionary", "tag_size", "base_tag", "link_tags"):
             if key not in d:
                 raise LayoutError(f"tag map {path}: missing field {key}")
@@ -221,7 +219,7 @@ class TagCalibration:
     @classmethod
     def from_yaml(cls, path: str | Path) -> "TagCalibration":
         path = Path(path)
-        d = read_yaml(path, "tag calibration", LayoutError)
+        d = read_yaml_mapping(path, "tag calibration", LayoutError)
         try:
             t = np.eye(4)
             t[:3, :3] = np.asarray(d["camera_from_plane"]["rotation"], dtype=np.float64)

@@ -1,0 +1,158 @@
+"""The rig's vocabulary has one owner each, and no package copies it.
+
+- ``tentacle_interfaces.contract``: the namespace, the topic and service types, the episode
+  events and outcomes (values and names);
+- ``tentacle_model.paths``: the default config file names and the policy artifact's format id.
+
+Static: every package's non-test code (``src/<pkg>/**/*.py`` but ``test/`` and ``setup.py``,
+which runs before any workspace package is installed) is read with ``ast``, and a literal
+that spells an owned word is a copy: a string equal to the namespace or a contract type, an
+upper-case constant bound to an outcome name or an ``OUTCOME_*``/``EVENT_*`` integer, a dict
+pairing integers with outcome names, a string equal to a default file name (outside
+tentacle_codesign, whose own config names are its own) or the format id. A copy drifts
+silently when the owner changes; importing the owner's name cannot. A fabricated package (as
+in test_manifests.py) shows that each kind of copy is caught. Docstrings and messages may
+still name the words: only a literal that *is* the word counts.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+from tentacle_interfaces import contract
+from tentacle_model import paths
+
+SRC = Path(__file__).resolve().parents[2]
+CONTRACT = Path("tentacle_interfaces", "tentacle_interfaces", "contract.py")
+PATHS = Path("tentacle_model", "tentacle_model", "paths.py")
+
+TYPES = {t.type for t in contract.TOPICS.values()} | {s[0] for s in contract.SERVICES.values()}
+OUTCOME_NAMES = set(contract.OUTCOME_NAMES.values())
+FILE_NAMES = {value for name, value in vars(paths).items()
+              if isinstance(value, str) and (name.endswith("_FILE") or name.startswith("DEFAULT_"))}
+#: Copies left until their module imports the owner's name (file -> what it copies).
+#: export.py: ``from tentacle_model.paths import POLICY_FORMAT as FORMAT`` removes this one.
+
+
+def _sources(root: Path):
+    """(package, path relative to it, absolute path) of every non-test Python file."""
+    for pkg in sorted(p for p in root.iterdir() if (p / "package.xml").is_file()):
+        for file in sorted(pkg.rglob("*.py")):
+            rel = file.relative_to(pkg)
+            if rel.parts[0] != "test" and rel.name != "setup.py":
+                yield pkg.name, rel, file
+
+
+def _constant(node, kind):
+    return isinstance(node, ast.Constant) and type(node.value) is kind
+
+
+def _targets(node: ast.Assign | ast.AnnAssign):
+    """(name, value node) for each simple target, tuples unpacked pairwise."""
+    for target in node.targets if isinstance(node, ast.Assign) else [node.target]:
+        if isinstance(target, ast.Name):
+            yield target.id, node.value
+        elif isinstance(target, ast.Tuple) and isinstance(node.value, ast.Tuple) \
+                and len(target.elts) == len(node.value.elts):
+            yield from ((t.id, v) for t, v in zip(target.elts, node.value.elts) if isinstance(t, ast.Name))
+
+
+def _copies_in(tree: ast.AST, owns_contract: bool, owns_paths: bool, codesign: bool):
+    """(line, what was copied, its owner) in one module."""
+    for node in ast.walk(tree):
+        if not owns_contract:
+            if _constant(node, str) and node.value in TYPES:
+                yield node.lineno, f"the topic type {node.value!r}", "tentacle_interfaces.contract.TOPICS"
+            if _constant(node, str) and node.value == contract.NAMESPACE:
+                yield node.lineno, f"the namespace {node.value!r}", "tentacle_interfaces.contract.NAMESPACE"
+            if isinstance(node, (ast.Assign, ast.AnnAssign)) and node.value is not None:
+                for name, value in _targets(node):
+                    if name.startswith(("OUTCOME_", "EVENT_")) and _constant(value, int):
+                        yield node.lineno, f"{name} = {value.value}", f"tentacle_interfaces.contract.{name}"
+                    elif name.isupper() and _constant(value, str) and value.value in OUTCOME_NAMES:
+                        yield (node.lineno, f"the outcome name {value.value!r}",
+                               "tentacle_interfaces.contract.OUTCOME_NAMES")
+            if isinstance(node, ast.Dict):
+                pairs = [(k, v) for k, v in zip(node.keys, node.values) if k is not None]
+                named = [k.value if _constant(k, int) else v.value for k, v in pairs
+                         if (_constant(k, int) and _constant(v, str) and v.value in OUTCOME_NAMES)
+                         or (_constant(k, str) and k.value in OUTCOME_NAMES and _constant(v, int))]
+                if len(named) >= 2:
+                    yield node.lineno, "outcome values and names", "tentacle_interfaces.contract.OUTCOME_NAMES"
+        if not owns_paths and _constant(node, str):
+            if node.value == paths.POLICY_FORMAT:
+                yield node.lineno, f"the policy format {node.value!r}", "tentacle_model.paths.POLICY_FORMAT"
+            elif node.value in FILE_NAMES and not codesign:
+                yield node.lineno, f"the default file name {node.value!r}", "tentacle_model.paths"
+
+
+def copies(root: Path) -> list[str]:
+    """One line per copy of an owned word under ``root`` (a src/ folder of packages)."""
+    out = []
+    for pkg, rel, file in _sources(root):
+        tree = ast.parse(file.read_text(encoding="utf-8"), filename=str(file))
+        where = Path(pkg, rel)
+        found = _copies_in(tree, where == CONTRACT, where == PATHS, pkg == "tentacle_codesign")
+        for line, what, owner in sorted(found, key=lambda c: c[0]):
+            out.append(f"{where.as_posix()}:{line}: {what} is a copy; import it from {owner}")
+    return out
+
+
+def test_no_package_copies_the_vocabulary():
+    assert copies(SRC) == []
+
+
+def test_the_owners_define_what_the_scan_looks_for():
+    assert "sensor_msgs/msg/JointState" in TYPES and "tentacle_interfaces/msg/Episode" in TYPES
+    assert OUTCOME_NAMES == {"none", "reached", "timeout", "aborted"}
+    assert {"tags.yaml", "config/vision/tags.yaml", "policy.json", "xm430_rig.yaml"} <= FILE_NAMES
+
+
+def _fake_package(root: Path, name: str, module: str, test_module: str = "") -> Path:
+    pkg = root / name
+    (pkg / name).mkdir(parents=True)
+    (pkg / "test").mkdir()
+    (pkg / "package.xml").write_text(f'<?xml version="1.0"?>\n<package format="3"><name>{name}</name></package>\n')
+    (pkg / name / "core.py").write_text(module)
+    (pkg / "test" / "test_core.py").write_text(test_module)  # tests may spell the words out
+    (pkg / "setup.py").write_text("data = ['policy.json']\n")
+    return pkg
+
+
+def test_a_fabricated_copy_of_each_kind_is_caught(tmp_path):
+    _fake_package(tmp_path, "fake_pkg", (
+        '"""Reads sensor_msgs/msg/JointState (a docstring may name it)."""\n'
+        'TYPES = {"joint_states": "sensor_msgs/msg/JointState"}\n'
+        'OUTCOME_REACHED = 1\n'
+        'EVENT_START, EVENT_END = 0, 1\n'
+        'REACHED, TIMEOUT = "reached", "timeout"\n'
+        'OUTCOME = {1: "reached", 2: "timeout", 3: "aborted"}\n'
+        'FORMAT = "tentacle_codesign.policy/2"\n'
+        'NS = "/tentacle"\n'
+        'def f(p):\n    return p / "tag_calibration.yaml", "config/designs/paper_initial.yaml"\n'
+        'status = "timeout"  # a lower-case variable is no constant\n'
+        'counts = {"reached": 3}  # one pair is a count, not the outcome table\n'),
+        'TYPE = "sensor_msgs/msg/JointState"\nOUTCOME_NONE = 0\n')
+    _fake_package(tmp_path, "tentacle_codesign", 'NAME = "policy.json"\nFORMAT = "tentacle_codesign.policy/2"\n')
+    core = "fake_pkg/fake_pkg/core.py"
+    found = copies(tmp_path)
+    expected = [
+        f"{core}:2: the topic type 'sensor_msgs/msg/JointState' is a copy; import it from "
+        "tentacle_interfaces.contract.TOPICS",
+        f"{core}:3: OUTCOME_REACHED = 1 is a copy; import it from tentacle_interfaces.contract.OUTCOME_REACHED",
+        f"{core}:4: EVENT_START = 0 is a copy; import it from tentacle_interfaces.contract.EVENT_START",
+        f"{core}:4: EVENT_END = 1 is a copy; import it from tentacle_interfaces.contract.EVENT_END",
+        f"{core}:5: the outcome name 'reached' is a copy; import it from tentacle_interfaces.contract.OUTCOME_NAMES",
+        f"{core}:5: the outcome name 'timeout' is a copy; import it from tentacle_interfaces.contract.OUTCOME_NAMES",
+        f"{core}:6: outcome values and names is a copy; import it from tentacle_interfaces.contract.OUTCOME_NAMES",
+        f"{core}:7: the policy format 'tentacle_codesign.policy/2' is a copy; import it from "
+        "tentacle_model.paths.POLICY_FORMAT",
+        f"{core}:8: the namespace '/tentacle' is a copy; import it from tentacle_interfaces.contract.NAMESPACE",
+        f"{core}:10: the default file name 'tag_calibration.yaml' is a copy; import it from tentacle_model.paths",
+        f"{core}:10: the default file name 'config/designs/paper_initial.yaml' is a copy; import it from "
+        "tentacle_model.paths",
+        # codesign keeps its file names (its own config), but not the format id
+        "tentacle_codesign/tentacle_codesign/core.py:2: the policy format 'tentacle_codesign.policy/2' is a copy; "
+        "import it from tentacle_model.paths.POLICY_FORMAT",
+    ]
+    assert sorted(found) == sorted(expected), found
