@@ -39,6 +39,7 @@ def _isolate_this_process() -> None:
 
     worker = os.environ.get("PYTEST_XDIST_WORKER")           # gw0, gw1, ... or unset
     if worker is None:
+        os.environ.setdefault("TENTAMORPH_TEST_LOCKS", tempfile.mkdtemp(prefix="tentamorph_test_locks_"))
         os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
         os.environ.setdefault("TENTAMORPH_HOME", tempfile.mkdtemp(prefix="tentamorph_home_"))
         os.environ.setdefault("TENTAMORPH_TEST_DOMAIN_BASE", os.environ["ROS_DOMAIN_ID"])
@@ -50,6 +51,39 @@ def _isolate_this_process() -> None:
 
 
 _isolate_this_process()
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "alone: the test needs the machine to itself (no other test runs "
+                                       "meanwhile, in any worker); see the `machine` fixture")
+
+
+@pytest.fixture(autouse=True)
+def machine(request):
+    """Tests share the machine, except one marked ``alone``, which waits for the others to
+    finish and keeps new ones waiting until it is done (a readers-writer lock over the
+    xdist workers: flock on two files of the controller's TENTAMORPH_TEST_LOCKS folder).
+
+    The turnstile gives the waiting ``alone`` test precedence: without it the workers' shared
+    locks, taken one after another, could keep it waiting for ever.
+    """
+    import fcntl
+
+    folder = Path(os.environ["TENTAMORPH_TEST_LOCKS"])
+    alone = request.node.get_closest_marker("alone") is not None
+    with open(folder / "turnstile", "a") as turnstile, open(folder / "machine", "a") as shared:
+        fcntl.flock(turnstile, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(shared, fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
+        finally:
+            if not alone:
+                fcntl.flock(turnstile, fcntl.LOCK_UN)
+        try:
+            yield
+        finally:
+            fcntl.flock(shared, fcntl.LOCK_UN)
+            if alone:
+                fcntl.flock(turnstile, fcntl.LOCK_UN)
 
 
 def ros2_executable() -> str:

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[3]
 
 
@@ -18,6 +20,9 @@ def _nodes_of(run_marker: str) -> list[str]:
     return [line for line in out.splitlines() if run_marker in line and "ps -eo" not in line]
 
 
+# Alone: beside a CPU-bound test the emulated rig aborts episodes (issue 22: its bus emulator
+# answers at the pace of its physics, and the driver gives a servo up after 3 missed reads).
+@pytest.mark.alone
 def test_emulated_rig_two_plus_two_episodes_closed_loop_no_worse(tmp_path):
     """The default policy (e2_stage1_rig, trained to close the loop) on the default seed."""
     out, bags = tmp_path / "run", tmp_path / "bags"
@@ -54,8 +59,10 @@ def test_emulated_rig_two_plus_two_episodes_closed_loop_no_worse(tmp_path):
 def test_over_seeds_table_one_gets_intervals_per_mode(tmp_path):
     """Two builds (seeds) on the sim graph, one episode per mode each: the seed report."""
     out = tmp_path / "seeds"
+    # winches 10x the rig's speed: the seed report's plumbing, not the episodes' timing
     proc = subprocess.run([str(Path(sys.prefix) / "bin" / "tentacle-experiment"), "--graph", "sim", "--episodes", "1",
-                           "--seeds", "0-1", "--out", str(out), "--bags", str(tmp_path / "bags")],
+                           "--seeds", "0-1", "--out", str(out), "--bags", str(tmp_path / "bags"),
+                           "--param", "sim_node.max_winch_speed:=30.0"],
                           capture_output=True, text=True, timeout=420, cwd=REPO, env={**os.environ})
     assert proc.returncode == 0, proc.stdout + proc.stderr
     import json

@@ -31,9 +31,9 @@ def tiny_e2(tmp_path, **changes):
 def test_e2_runs_both_stages_and_reports(tmp_path, capsys, method):
     out = tmp_path / "run"
     assert main(["experiment", "e2", "--config", str(tiny_e2(tmp_path)), "--run-dir", str(out),
-                 "--method", method, "--threads", "1", "--builds", "24"]) == 0
+                 "--method", method, "--threads", "1", "--builds", "8"]) == 0
     results = json.loads((out / "results.json").read_text())
-    assert all(s["as_built"]["built"]["builds"] == 24 for s in results["stages"])
+    assert all(s["as_built"]["built"]["builds"] == 8 for s in results["stages"])
     assert results["method"] == method and [s["stage"] for s in results["stages"]] == ["stage1", "stage2"]
     s1, s2 = (TendonDesign.from_yaml(out / f"stage{k}" / "design.yaml") for k in (1, 2))
     paper = TendonDesign.from_yaml(REPO / "config" / "designs" / "paper_initial.yaml")
@@ -107,8 +107,8 @@ def test_e1_sweeps_goals_in_local_processes(tmp_path, capsys):
     path = tmp_path / "e1.yaml"
     path.write_text(yaml.safe_dump(cfg))
     out = tmp_path / "run"
-    # 24 builds per as-built evaluation: the columns' code, not their statistics (the report's default is 1,000)
-    assert main(["experiment", "e1", "--config", str(path), "--run-dir", str(out), "--jobs", "2", "--builds", "24"]) == 0
+    # 8 builds per as-built evaluation: the columns' code, not their statistics (the report's default is 1,000)
+    assert main(["experiment", "e1", "--config", str(path), "--run-dir", str(out), "--jobs", "2", "--builds", "8"]) == 0
     res = json.loads((out / "results.json").read_text())
     assert res["methods"] == ["direct", "cmaes", "fixed"] and len(res["goals"]) == 2
     for r in res["goals"]:
@@ -124,7 +124,7 @@ def test_e1_sweeps_goals_in_local_processes(tmp_path, capsys):
     assert (out / "e1.png").stat().st_size > 10_000 and "- direct: mean" in report and "- fixed: mean" in report
     assert "direct before refinement, mm" in report and "fixed as built, median / p95 mm" in report
     capsys.readouterr()
-    assert main(["experiment", "e1", "--config", str(path), "--run-dir", str(out), "--builds", "24"]) == 0
+    assert main(["experiment", "e1", "--config", str(path), "--run-dir", str(out), "--builds", "8"]) == 0
     assert capsys.readouterr().out.count("reused") == 6
     # baseline (c): the whole search's cost, the best candidate's result
     m = json.loads((out / "goal1_cmaes" / "metrics.json").read_text())

@@ -11,6 +11,7 @@ Also the nodes' last line of defence before publishing a state: :func:`all_finit
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import time
 
@@ -40,8 +41,29 @@ class DropLog:
             self.logger.error(f"{topic}: not published, {why} ({self.dropped[topic]} dropped so far)")
 
 
+def _note_stop_signals() -> list:
+    """The stop signals this process receives, as they arrive (the list fills).
+
+    Installed before ``rclpy.init``, whose handlers call the ones they find: a SIGINT still
+    raises KeyboardInterrupt, a SIGTERM still only shuts the context down. A signal can land
+    while rclpy is inside a C call (taking a message), which then fails with an unrelated
+    error (pybind11's "Unable to convert call argument") before the context reads as shut
+    down: with this list such an error is known to be part of the stop.
+    """
+    seen = []
+
+    def on_interrupt(signum, frame):
+        seen.append(signum)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_interrupt)
+    signal.signal(signal.SIGTERM, lambda signum, frame: seen.append(signum))
+    return seen
+
+
 def spin_node(make_node, name: str, config_errors=(ValueError,), args=None) -> int:
     """Run ``make_node()`` until shutdown; returns the process exit code."""
+    stopping = _note_stop_signals()
     rclpy.init(args=args)
     node = None
     code = 0
@@ -51,12 +73,15 @@ def spin_node(make_node, name: str, config_errors=(ValueError,), args=None) -> i
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except config_errors as exc:
-        print(f"{name}: {exc}", file=sys.stderr, flush=True)
-        code = 1
+        if node is not None and (stopping or not rclpy.ok()):
+            pass  # raised by a callback the stop interrupted (see below): a clean stop, not a config error
+        else:
+            print(f"{name}: {exc}", file=sys.stderr, flush=True)
+            code = 1
     except Exception:
         # A signal shuts the context down; a callback running at that moment fails to
-        # publish, and that error is part of a clean stop, not a fault.
-        if rclpy.ok():
+        # publish (or rclpy fails to take a message), and that error is part of a clean stop.
+        if rclpy.ok() and not stopping:
             raise
     finally:
         if node is not None:
