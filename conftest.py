@@ -48,6 +48,8 @@ def _isolate_this_process() -> None:
         os.environ["ROS_DOMAIN_ID"] = str(1 + (base - 1 + int(worker.lstrip("gw"))) % 200)
         os.environ["TENTAMORPH_HOME"] = tempfile.mkdtemp(prefix=f"tentamorph_home_{worker}_")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    # the nodes' transports, as the bring-up runner gives them (images over shared memory)
+    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(REPO / "src" / "tentacle_bringup" / "config" / "fastdds.xml"))
 
 
 _isolate_this_process()

@@ -14,6 +14,8 @@ setup(
         ('share/' + package_name, ['package.xml']),
         # the graphs' parameter files (the runner and the launch files read them from here)
         ('share/' + package_name + '/config', glob('config/*.yaml')),
+        # the nodes' DDS transports (graphs.dds_profile)
+        ('share/' + package_name + '/config', ['config/fastdds.xml']),
         # RViz config and Foxglove layout (config/viewers at the repository root links here)
         ('share/' + package_name + '/config/viewers', glob('config/viewers/*')),
         # for `ros2 launch tentacle_bringup <graph>.launch.py` on a full ROS 2 install

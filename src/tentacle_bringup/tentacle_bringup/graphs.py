@@ -162,6 +162,12 @@ def share_dir() -> Path:
     return package_share_dir("tentacle_bringup")
 
 
+def dds_profile() -> Path:
+    """The Fast DDS profile of the graphs' nodes (config/fastdds.xml: shared-memory segments
+    that hold a camera image; the file says why)."""
+    return share_dir() / "config" / "fastdds.xml"
+
+
 def params_file(graph: str) -> Path:
     """The installed parameter file of a graph."""
     return share_dir() / "config" / f"{spec(graph).name}.yaml"

@@ -47,7 +47,7 @@ from typing import Callable
 
 import yaml
 
-from .graphs import Graph, GraphNode
+from .graphs import Graph, GraphNode, dds_profile
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -199,6 +199,7 @@ class GraphRunner:
         self.graph = graph
         self.cwd = str(cwd) if cwd is not None else None
         self.env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+        self.env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(dds_profile()))
         self._own_run_dir = run_dir is None
         self.run_dir: Path | None = Path(run_dir) if run_dir is not None else None
         self.sigint_grace_s, self.sigterm_grace_s = sigint_grace_s, sigterm_grace_s
