@@ -36,8 +36,9 @@ def test_driver_node_with_emulator(launch, ros, tmp_path, monkeypatch):
     node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, qos_profile("/diagnostics"))
     commands = node.create_publisher(JointState, f"{NS}/winch_commands", qos_profile("winch_commands"))
     faults = node.create_publisher(String, f"{NS}/bus_emulator/fault", 10)
-    ros.wait_for(lambda: states, 30, "winch_states from driver_node")
-    assert states[-1].name == ["winch_1", "winch_2"]
+    # each servo is set up on its own: on a busy machine the first states may name one of them
+    ros.wait_for(lambda: states and states[-1].name == ["winch_1", "winch_2"], 30,
+                 "winch_states naming both servos from driver_node")
     assert states[-1].position == [0.0, 0.0] or max(map(abs, states[-1].position)) < 1e-3
     ros.wait_for(lambda: commands.get_subscription_count() > 0, 15, "driver subscribing winch_commands")
 
