@@ -123,6 +123,10 @@ def register(cls: type, config: type | None = None, *, kind: str = "inner", sect
     if section is not None and config is None:
         raise ValueError(f"method {name!r}: section {section!r} needs its config dataclass")
     section = (section or name) if config is not None else None
+    from .training import RunConfig  # here: training reads this table at import
+
+    if section in {f.name for f in dataclasses.fields(RunConfig)}:
+        raise ValueError(f"method {name!r}: config section {section!r} may not be named after a run field")
     owner = next((s.name for s in _TABLE.values() if section is not None and s.section == section), None)
     if owner is not None:
         raise ValueError(f"method {name!r}: config section {section!r} is already method {owner!r}'s")

@@ -102,9 +102,6 @@ class RunConfig:
                 raise ValueError(f"{name}: " + (f"the config section of method {owner!r}; this run's method is "
                                                 f"{self.method!r} (remove the section or set method: {owner})"
                                                 if owner else "not a method's config section"))
-        clash = {s.section for s in recorded} & {f.name for f in dataclasses.fields(self)}
-        if clash:
-            raise ValueError(f"{sorted(clash)}: a method's config section may not be named after a run field")
         built = {}
         for s in recorded:
             value = given.get(s.section)
@@ -136,7 +133,7 @@ class RunConfig:
         # the methods' sections by their names (direct:, morph:, ...); RunConfig checks which belong
         named = [s.section for s in registry.methods("inner") if s.section is not None]
         sections = {name: data.pop(name) for name in named if name in data}
-        check_fields(cls, data, "config", known=({f.name for f in dataclasses.fields(cls)} - {"sections"}) | set(named))
+        check_fields(cls, data, "config", known={f.name for f in dataclasses.fields(cls)} - {"sections"})
         task = dict(data.pop("task", None) or {})
         if "paper_goal" in task:
             if "goal" in task:

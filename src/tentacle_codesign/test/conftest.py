@@ -1,18 +1,6 @@
-"""Shared fixtures."""
-from pathlib import Path
-
+"""Shared fixtures of the co-design tests (``paper_design`` is the root conftest's)."""
 import pytest
 import torch
-
-from tentacle_model import TendonDesign
-
-REPO = Path(__file__).resolve().parents[3]
-PAPER_DESIGN = REPO / "config" / "designs" / "paper_initial.yaml"
-
-
-@pytest.fixture
-def paper_design() -> TendonDesign:
-    return TendonDesign.from_yaml(PAPER_DESIGN)
 
 
 @pytest.fixture(autouse=True)

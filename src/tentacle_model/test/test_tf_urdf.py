@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tentacle_model import forward_kinematics, solve
+from tentacle_model import forward_kinematics
 from tentacle_model.frames import BASE_FRAME, TIP_FRAME, chain_frames, chain_transforms, inverse_transform
 from tentacle_model.names import joint_names
 from tentacle_model.sampling import random_design
