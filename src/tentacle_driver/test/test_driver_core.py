@@ -192,10 +192,15 @@ def test_corrupted_and_late_replies(rig):
     assert [r.name for r in readings] == NAMES and all(s.online for s in core.servos)
     # 10 %: a servo then misses a cycle (fast read and its single read both hit) with p = 0.01,
     # and three cycles in a row (offline) about once in 10^6; at 30 % that was once in ~5 runs
+    # counted in corrupted replies, not seconds: a busy machine runs fewer cycles in a given time
     emu.command("corrupt 0.1")
-    run(core, 0.5, period=0.002)
+    end = time.monotonic() + 20.0
+    while emu.stats["corrupted"] < 20 and time.monotonic() < end:
+        core.cycle()
+        assert all(s.online for s in core.servos), "a servo went offline at 10 % corrupted replies"
+        time.sleep(0.002)
     emu.command("corrupt 0")
-    assert all(s.online for s in core.servos) and emu.stats["corrupted"] > 5
+    assert emu.stats["corrupted"] >= 20, f"only {emu.stats['corrupted']} replies corrupted in 20 s"
     emu.command("late 2 0.001")  # within the SDK's timeout: no harm
     assert [r.name for r in run(core, 0.1)] == NAMES
     emu.command("late 2 0.05")   # beyond 2 x latency timer + 2 ms: it counts as not answering
