@@ -106,7 +106,8 @@ class NodeProcess:
                                      env={**os.environ, **(env or {})}, cwd=REPO)
 
     def output(self) -> str:
-        self._log.flush()
+        if not self._log.closed:  # after stop() the file is complete and closed
+            self._log.flush()
         return self.log_path.read_text(errors="replace")
 
     def alive(self) -> bool:

@@ -16,20 +16,28 @@ Before the graph starts, the run directory gets what a lab prepares on the day:
   workspace (:func:`camera_over_workspace`), a frame of the built chain held straight,
   rendered, then ``tentacle-vision-calibrate tags`` against the drawing.
 
-Prints a progress line per episode; exit code 0 when every episode ran and the analysis
-was written, 1 on a failure (which node, which episode), 2 on bad arguments.
+Only a complete episode counts (it ran all its steps and ended reached or timeout; see
+:mod:`tentacle_policy.analysis`). An aborted one (a fault, stale inputs, the start state not
+reached, a policy error) is recorded with its reason and run again, up to ``--max-reruns``
+re-runs per mode (default :data:`MAX_RERUNS`), so that the asked number completes.
+
+Prints a progress line per episode, with the reason it ended; exit code 0 when the asked
+episodes completed in every mode and the analysis was written, 1 when some did not (the
+reasons are printed; the analysis of those that did is still written) or on a failure
+(which node, which episode), 2 on bad arguments, 130 on SIGINT and 143 on SIGTERM.
 """
 from __future__ import annotations
 
 import argparse
 import datetime
+import signal
 import sys
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
-from tentacle_interfaces.contract import OUTCOME_NAMES
+from tentacle_interfaces.contract import OUTCOME_NAMES, OUTCOME_REACHED, OUTCOME_TIMEOUT
 from tentacle_model.paths import (DEFAULT_CAMERA_INFO, DEFAULT_PHYSICAL_CHAIN, EMULATION, TAG_CALIBRATION_FILE, VISION,
                                   InputNotFoundError, resolve_input, user_output_dir)
 from tentacle_policy.artifact import ArtifactError, PolicyArtifact
@@ -38,6 +46,19 @@ from .graphs import GRAPHS, GraphError, load_graph, parse_param_override
 from .runner import GraphRunner, RunnerError
 
 EXCITATION_TIMEOUT_S = 600.0
+MAX_RERUNS = 3  # re-runs of aborted episodes per mode: more means the rig is not ready; say so
+
+
+def is_complete(end) -> bool:
+    """An Episode END that is a result: reached or timeout, with every step sent."""
+    return end.outcome in (OUTCOME_REACHED, OUTCOME_TIMEOUT) and end.steps == end.horizon
+
+
+def describe_end(end) -> str:
+    """How an episode ended, for the progress line: outcome, steps, distance and reason."""
+    dist = f"{end.final_distance * 1e3:.2f} mm" if np.isfinite(end.final_distance) else "unknown"
+    return (f"{OUTCOME_NAMES.get(end.outcome, end.outcome)} after {end.steps} of {end.horizon} steps, "
+            f"final distance {dist}" + (f"; {end.reason}" if end.reason else ""))
 
 
 TAG_MARGIN_M = 0.05  # half a tag and its quiet zone, plus the chain's width, around every point
@@ -216,18 +237,12 @@ def run(args) -> int:
             runner.wait_for_output("recorder", rf"{topic}: \d+ publisher", timeout=30.0)
         client = EpisodeClient(graph.namespace)
         try:
-            k = 0
-            for kind in kinds:
-                first = client.start(kind == "closed", args.episodes, alive, excitation=kind == "excitation")
-                for i in range(args.episodes):
-                    end = client.wait_end(first + i, alive, timeout=args.episode_timeout)
-                    k += 1
-                    print(f"experiment: episode {k}/{len(kinds) * args.episodes} ({kind}): "
-                          f"{OUTCOME_NAMES.get(end.outcome, end.outcome)}, "
-                          f"final distance {end.final_distance * 1e3:.2f} mm "
-                          f"({time.monotonic() - t0:.0f} s)", flush=True)
+            short = [run_mode(client, kind, args, alive, t0) for kind in kinds]
         finally:
             client.close()
+    short = [s for s in short if s]
+    for line in short:
+        print(f"experiment: {line}", file=sys.stderr, flush=True)
     codes = runner.exit_codes
     bad = {n: c for n, c in codes.items() if c not in (0, None)}
     if bad:
@@ -236,9 +251,37 @@ def run(args) -> int:
 
     result = analyze_bags([bag], out)
     print(format_tables(result), flush=True)
-    print(f"experiment: {time.monotonic() - t0:.0f} s; report {result['report']}, plots and CSVs in {out}, "
-          f"bag {bag}", flush=True)
-    return 1 if bad else 0
+    written = [result["report"], *(out / f for f in ("table1.csv", "table2.csv", "episodes.csv")), *result["plots"]]
+    print(f"experiment: {time.monotonic() - t0:.0f} s; bag {bag}; wrote "
+          + ", ".join(str(p) for p in written if Path(p).is_file()), flush=True)
+    return 1 if bad or short else 0
+
+
+def run_mode(client: EpisodeClient, kind: str, args, alive, t0: float) -> str:
+    """Run ``args.episodes`` complete episodes of one mode, re-running aborted ones up to
+    ``args.max_reruns`` times; returns '' when they completed, else why not (one line)."""
+    done, reruns, reasons = 0, 0, {}
+    while done < args.episodes:
+        n = args.episodes - done
+        first = client.start(kind == "closed", n, alive, excitation=kind == "excitation")
+        for i in range(n):
+            end = client.wait_end(first + i, alive, timeout=args.episode_timeout)
+            ok = is_complete(end)
+            done += ok
+            if not ok:
+                reasons[end.reason or "no reason given"] = reasons.get(end.reason or "no reason given", 0) + 1
+            print(f"experiment: {kind} episode {end.id}{' (re-run)' if reruns else ''}: {describe_end(end)}; "
+                  f"{done} of {args.episodes} complete ({time.monotonic() - t0:.0f} s)", flush=True)
+        missing = args.episodes - done
+        if missing and reruns + missing > args.max_reruns:
+            why = "; ".join(f"{c} × {r}" for r, c in reasons.items())
+            return (f"only {done} of {args.episodes} {kind} episodes completed ({reruns} re-runs, at most "
+                    f"{args.max_reruns}); aborted: {why}")
+        if missing:
+            reruns += missing
+            print(f"experiment: re-running {missing} aborted {kind} episode(s) ({reruns} of at most "
+                  f"{args.max_reruns} re-runs)", flush=True)
+    return ""
 
 
 def run_seeds(args) -> int:
@@ -248,7 +291,7 @@ def run_seeds(args) -> int:
     The build is the unit of replication (episodes on one build differ only by camera noise),
     so a run is one build's mean final distance: per policy and mode, the mean and IQM over the
     builds with 95 % percentile bootstrap intervals over the builds (tentacle_model.stats);
-    success rates count every episode."""
+    success rates count every complete episode (aborted ones are no result)."""
     import copy
     import csv
     import json
@@ -269,7 +312,7 @@ def run_seeds(args) -> int:
             codes.append(run(one))
         with open(root / f"seed{s}" / "episodes.csv", newline="") as fh:
             for row in csv.DictReader(fh):
-                if row["outcome"] != "incomplete" and row["mode"] != "excitation" and \
+                if row["complete"] == "True" and row["mode"] != "excitation" and \
                         math.isfinite(float(row["final_distance_mm"])):
                     groups.setdefault((row["policy"], row["mode"]), {}).setdefault(f"build {s}", []).append(
                         float(row["final_distance_mm"]))
@@ -321,6 +364,8 @@ def main(argv=None) -> int:
     ap.add_argument("--excitation", action="store_true",
                     help="run the design's excitation sequence (tentacle_policy.excitation) instead of the policy, "
                          "for `identify`; --episodes excitation runs")
+    ap.add_argument("--max-reruns", type=int, default=MAX_RERUNS,
+                    help=f"re-runs of aborted episodes per mode before giving up (default {MAX_RERUNS})")
     ap.add_argument("--episode-timeout", type=float, default=180.0, help="s to wait for one episode")
     ap.add_argument("--verbose", action="store_true", help="stream every node's log lines")
     args = ap.parse_args(argv)
@@ -328,6 +373,8 @@ def main(argv=None) -> int:
         ap.error(f"--episodes: must be >= 1, got {args.episodes}")
     if args.seed < 0:
         ap.error(f"--seed: must be >= 0, got {args.seed}")
+    if args.max_reruns < 0:
+        ap.error(f"--max-reruns: must be >= 0, got {args.max_reruns}")
     try:
         return run_seeds(args) if args.seeds else run(args)
     except (ArtifactError, GraphError, InputNotFoundError) as exc:
@@ -339,9 +386,10 @@ def main(argv=None) -> int:
     except (RuntimeError, RunnerError, TimeoutError) as exc:
         print(f"tentacle-experiment: failed: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("tentacle-experiment: interrupted; the graph was stopped", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # the runner's StopRequested names the signal; Ctrl-C before it: SIGINT
+        signum = getattr(exc, "signum", signal.SIGINT)
+        print(f"tentacle-experiment: {signal.Signals(signum).name} received; the graph was stopped", file=sys.stderr)
+        return 128 + signum
 
 
 if __name__ == "__main__":

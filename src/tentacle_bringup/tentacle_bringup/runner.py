@@ -25,7 +25,9 @@ the rest of the current node's grace period; elsewhere, while the graph
 runs, they raise KeyboardInterrupt in the main thread, so a ``with GraphRunner(...)`` block
 unwinds and stops it); an ``atexit`` hook stops a graph still running at exit; and, where
 util-linux ``setpriv`` exists and the nodes are started from the main thread, each node gets
-SIGTERM from the kernel if the runner dies without cleaning up (SIGKILL). Signal handlers
+SIGTERM from the kernel if the runner dies without cleaning up (SIGKILL), and the run's
+temporary directory is removed by a small child that outlives it (:func:`remove_when_gone`).
+Signal handlers
 can only be installed from the main thread: started from another thread, the caller owns
 signal handling.
 """
@@ -82,13 +84,25 @@ class NodeNotUp(RunnerError):
 
 
 class StopRequested(KeyboardInterrupt):
-    """A stop signal arrived while the graph was starting (raised by ``start``, after the
-    started nodes were stopped). A KeyboardInterrupt, so ``except Exception`` does not
-    swallow it."""
+    """A stop signal arrived (raised by ``start`` after the started nodes were stopped, or
+    in the caller's code while the graph runs). A KeyboardInterrupt, so ``except
+    Exception`` does not swallow it; ``signum`` says which (a command exits 128 + signum)."""
 
     def __init__(self, signum: int):
         self.signum = signum
         super().__init__(f"{signal.Signals(signum).name} received")
+
+
+_REAPER = "import shutil, sys; sys.stdin.buffer.read(); shutil.rmtree(sys.argv[1], ignore_errors=True)"
+
+
+def remove_when_gone(directory: Path) -> subprocess.Popen:
+    """A child that removes ``directory`` once this process is gone, however it goes (a
+    SIGKILL runs no ``finally``): it reads its stdin, a pipe only this process holds, to
+    EOF. In a session of its own, so a Ctrl-C to our process group does not end it first."""
+    return subprocess.Popen([sys.executable, "-c", _REAPER, str(directory)], stdin=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                            close_fds=True)
 
 
 def describe_code(code: int | None) -> str:
@@ -220,6 +234,7 @@ class GraphRunner:
         self.params: dict[str, dict] = {}     # resolved parameters of each node (set by start)
         self._with_params: set[str] = set()
         self._ctx = self._ros = None
+        self._reaper: subprocess.Popen | None = None
 
     # --- public API -------------------------------------------------------------------
     def __enter__(self) -> "GraphRunner":
@@ -276,6 +291,7 @@ class GraphRunner:
             atexit.register(self.stop)
             if self.run_dir is None:
                 self.run_dir = Path(tempfile.mkdtemp(prefix=f"tentacle_bringup_{self.graph.name}_"))
+                self._reaper = remove_when_gone(self.run_dir)
             self.run_dir.mkdir(parents=True, exist_ok=True)
             self.params = self.graph.resolve(self.run_dir)
             params_path = self.run_dir / "params.yaml"
@@ -350,6 +366,9 @@ class GraphRunner:
             self._close_ros()
             if self._own_run_dir and self.run_dir is not None:
                 shutil.rmtree(self.run_dir, ignore_errors=True)
+                if self._reaper is not None:
+                    self._reaper.stdin.close()  # it finds the directory gone and exits
+                    self._reaper.wait()
             # a node stopped before it was up (start-up interrupted) may well exit non-zero
             unclean = [p for p in self._procs if p.up and p.code != 0
                        and (self.died is None or p.name != self.died[0])]
@@ -535,7 +554,7 @@ class GraphRunner:
             self.stop_signal = signum
         if first and self._busy == 0 and not self._stopped:
             # the graph runs and the caller's code has control: unwind it like Ctrl-C
-            raise KeyboardInterrupt(f"{signal.Signals(signum).name} received")
+            raise StopRequested(signum)
 
     def _check_stop_signal(self) -> None:
         if self.stop_signal is not None:

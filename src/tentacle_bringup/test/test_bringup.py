@@ -15,7 +15,6 @@ import ast
 import importlib.util
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -35,7 +34,6 @@ from tentacle_bringup.runner import ros2_executable, write_params_file
 REPO = Path(__file__).resolve().parents[3]
 PKG = Path(__file__).resolve().parents[1]
 NS = "/tentacle"
-HAVE_POLICY_NODE = importlib.util.find_spec("tentacle_policy.policy_node") is not None
 
 
 # --- helpers ---------------------------------------------------------------------------
@@ -389,7 +387,8 @@ def test_sigterm_leaves_no_process_behind(bringup, tmp_path):
 
 def test_killed_runner_takes_its_nodes_along(bringup, tmp_path):
     """SIGKILL leaves the runner no chance to clean up: the kernel sends each node SIGTERM
-    (parent-death signal, set with setpriv), so the recorder still finishes its file."""
+    (parent-death signal, set with setpriv), so the recorder still finishes its file, and the
+    runner's reaper child removes the run directory."""
     b = bringup("sim", "--only", "sim_node,recorder", "-p", f"recorder.output_dir:={tmp_path}/bags")
     b.wait_log(r"^bringup: graph sim up in")
     pids, run_dir = b.pids(), b.run_dir()
@@ -398,15 +397,15 @@ def test_killed_runner_takes_its_nodes_along(bringup, tmp_path):
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline and any(live(pid) for pid in pids.values()):
         time.sleep(0.05)
+    while time.monotonic() < deadline and (os.path.exists(run_dir) or processes_mentioning(run_dir)):
+        time.sleep(0.05)
     assert not any(live(pid) for pid in pids.values()) and processes_mentioning(run_dir) == []
-    shutil.rmtree(run_dir)                                     # the runner had no chance to
+    assert not os.path.exists(run_dir), "the run directory outlived a SIGKILLed runner"
     (bag,) = (tmp_path / "bags").glob("*/*.mcap")
     assert bag.read_bytes()[-8:] == b"\x89MCAP0\r\n"       # closed cleanly (summary written)
     assert (bag.parent / "metadata.yaml").is_file()                  # and the bag's metadata.yaml
 
 
-@pytest.mark.skipif(not HAVE_POLICY_NODE, reason="TODO(lead): tentacle_policy.policy_node not written yet; "
-                                                 "this runs the whole sim graph once it exists")
 def test_full_sim_graph(bringup, tmp_path):
     b = bringup("sim", "-p", f"recorder.output_dir:={tmp_path}/bags")
     b.wait_log(r"^bringup: graph sim up in", 60)

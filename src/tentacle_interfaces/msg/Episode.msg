@@ -5,11 +5,12 @@ uint8 EVENT_END=1
 
 # How an episode ended (OUTCOME_NONE on EVENT_START).
 uint8 OUTCOME_NONE=0
-# The end effector came within the policy's tolerance of the goal.
+# Every control step ran and the end effector came within the policy's tolerance of the goal.
 uint8 OUTCOME_REACHED=1
-# The episode's time budget ran out before the goal was reached.
+# Every control step ran (the policy's horizon) and the goal was not within its tolerance.
 uint8 OUTCOME_TIMEOUT=2
-# Stopped early (by a user, a fault, or a new goal).
+# Stopped before its last step (by a user, a fault, stale inputs, the start state not reached,
+# a policy error, or the episode's wall-time budget): never a result, only a record of why.
 uint8 OUTCOME_ABORTED=3
 
 # Episode number, the same at its start and its end.
@@ -26,5 +27,12 @@ bool closed_loop
 string policy_id
 # One of OUTCOME_*; OUTCOME_NONE at EVENT_START.
 uint8 outcome
-# Distance from the end effector to the goal at the end, m (0 at EVENT_START).
+# Distance from the end effector to the goal at the end, m (0 at EVENT_START; NaN at
+# EVENT_END when no end effector measurement was there to give it).
 float64 final_distance
+# Why it ended, in words (empty at EVENT_START).
+string reason
+# Control steps whose command was sent (0 at EVENT_START).
+uint32 steps
+# Control steps the episode was to run (the policy's horizon, or the excitation plan's length).
+uint32 horizon

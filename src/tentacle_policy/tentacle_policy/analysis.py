@@ -13,6 +13,11 @@ rclpy. The package's analysis is three modules:
 
 Every public name of the three is importable from here.
 
+Only a complete episode is a result: one with an END whose outcome is ``reached`` or
+``timeout`` and that sent all its steps. An aborted episode (a fault, stale inputs, a stop,
+a policy error) and one without END (a killed node) are listed in episodes.csv with their
+reason and counted beside Table I (``aborted``), never averaged into a table.
+
 Per episode (START..END of one id, in one bag):
 
 * final distance: ‖end_effector − goal‖ of the last end_effector sample at or before END;
@@ -37,7 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tentacle_interfaces.contract import EVENT_END, EVENT_START, OUTCOME_NAMES
+from tentacle_interfaces.contract import (EVENT_END, EVENT_START, OUTCOME_NAMES, OUTCOME_REACHED,
+                                          OUTCOME_TIMEOUT)
 from tentacle_model import TendonDesign, end_effector, solve
 from tentacle_model.commands import clamp_to_limits
 from tentacle_policy.excitation import EXCITATION_NAME
@@ -47,10 +53,11 @@ from tentacle_policy.bag_reader import MODES, AnalysisError, BagData, design_at,
 from tentacle_policy.analysis_report import PAPER_TABLE1, PAPER_TABLE2, format_tables  # noqa: F401
 from tentacle_policy.bag_reader import MCAP_MAGIC, REQUIRED, TYPES, EpisodeEvent, Series  # noqa: F401
 
-TABLE1_COLUMNS = ("policy", "mode", "n", "mean_mm", "std_mm", "median_mm", "max_mm")
+TABLE1_COLUMNS = ("policy", "mode", "n", "mean_mm", "std_mm", "median_mm", "max_mm", "aborted")
 TABLE2_COLUMNS = ("policy", "mode", "kind", "n", "joint_error_rad", "end_effector_error_mm")
 EPISODE_COLUMNS = ("bag", "episode_id", "policy", "mode", "goal_x_m", "goal_y_m", "final_distance_mm",
-                   "outcome", "duration_s")
+                   "outcome", "complete", "reason", "steps", "horizon", "duration_s")
+RESULTS = (OUTCOME_NAMES[OUTCOME_REACHED], OUTCOME_NAMES[OUTCOME_TIMEOUT])  # the outcomes of a complete episode
 KINDS = ("measured_winch", "same_commands")
 
 LAG_MAX_S = 1.0  # s, the longest command -> camera delay looked for
@@ -72,6 +79,9 @@ class Episode:
     t_start: float
     t_end: float | None  # None: no END (incomplete)
     outcome: str
+    reason: str = ""  # why it ended, as published ("" in bags from before the field)
+    steps_sent: int = -1  # control steps sent, as published (-1: not recorded)
+    horizon: int = -1  # control steps it was to run (-1: not recorded)
     published_distance_m: float = math.nan
     final_distance_mm: float = math.nan
     design: TendonDesign | None = None
@@ -84,12 +94,25 @@ class Episode:
     distance: tuple = (np.zeros(0), np.zeros(0))  # (t since START s, ‖tip − goal‖ mm)
 
     @property
-    def complete(self) -> bool:
+    def ended(self) -> bool:
         return self.t_end is not None
 
     @property
+    def complete(self) -> bool:
+        """A result: ended reached or timeout, every step sent (see the module docstring)."""
+        return self.ended and self.outcome in RESULTS and (self.horizon < 0 or self.steps_sent == self.horizon)
+
+    @property
+    def why_left_out(self) -> str:
+        if not self.ended:
+            return "no END (the policy node stopped or the recording was cut)"
+        if self.outcome not in RESULTS:
+            return self.reason or self.outcome
+        return f"{self.steps_sent} of {self.horizon} steps sent"
+
+    @property
     def duration_s(self) -> float:
-        return self.t_end - self.t_start if self.complete else math.nan
+        return self.t_end - self.t_start if self.ended else math.nan
 
 
 def policy_name(policy_id: str) -> str:
@@ -124,7 +147,8 @@ def pair_episodes(bag: BagData) -> list[Episode]:
                 continue
             ep = open_.pop(e.id)
             ep.t_end, ep.outcome = e.t, OUTCOME_NAMES.get(e.outcome, f"outcome_{e.outcome}")
-            ep.published_distance_m = e.final_distance
+            ep.published_distance_m, ep.reason, ep.steps_sent, ep.horizon = \
+                e.final_distance, e.reason, e.steps, e.horizon
             episodes.append(ep)
         else:
             bag.notes.append(f"{bag.path}: episode {e.id} event {e.event} is neither START nor END, ignored")
@@ -132,7 +156,7 @@ def pair_episodes(bag: BagData) -> list[Episode]:
     episodes.sort(key=lambda ep: ep.t_start)
     for ep in episodes:
         if not ep.complete:
-            bag.notes.append(f"{bag.path}: episode {ep.id} has a START but no END: listed as incomplete, "
+            bag.notes.append(f"{bag.path}: episode {ep.id} ({ep.mode}) {ep.outcome}: {ep.why_left_out}; "
                              "left out of the tables")
     return episodes
 
@@ -263,8 +287,15 @@ def table1(episodes: list[Episode]) -> list[dict]:
             continue
         rows.append({"policy": policy, "mode": mode, "n": len(d), "mean_mm": float(d.mean()),
                      "std_mm": float(d.std(ddof=1)) if len(d) > 1 else 0.0,
-                     "median_mm": float(np.median(d)), "max_mm": float(d.max())})
+                     "median_mm": float(np.median(d)), "max_mm": float(d.max()),
+                     "aborted": sum(not ep.complete and (ep.policy, ep.mode) == (policy, mode) for ep in episodes)})
     return rows
+
+
+def left_out(episodes: list[Episode]) -> list[dict]:
+    """The episodes that are no result (aborted, cut short, no END), one row each with the reason."""
+    return [{"policy": ep.policy, "mode": ep.mode, "episode_id": ep.id, "outcome": ep.outcome,
+             "reason": ep.why_left_out} for ep in episodes if not ep.complete]
 
 
 def _episode_means(group, attr) -> np.ndarray:
@@ -282,7 +313,7 @@ def table2(episodes: list[Episode]) -> list[dict]:
     for (policy, mode), group in _groups(episodes):
         for kind, (jattr, tattr) in zip(KINDS, (("joint_a", "tip_a"), ("joint_b", "tip_b"))):
             joint, tip = _episode_means(group, jattr), _episode_means(group, tattr)
-            if len(joint) == 0 and len(tip) == 0:
+            if len(joint) == 0:  # n counts the episodes with a joint error: no row of n = 0
                 continue
             rows.append({"policy": policy, "mode": mode, "kind": kind, "n": len(joint),
                          "joint_error_rad": float(joint.mean()) if len(joint) else math.nan,
@@ -303,7 +334,9 @@ def camera_table(episodes: list[Episode]) -> list[dict]:
 def episode_rows(episodes: list[Episode]) -> list[dict]:
     return [{"bag": ep.bag, "episode_id": ep.id, "policy": ep.policy, "mode": ep.mode,
              "goal_x_m": float(ep.goal[0]), "goal_y_m": float(ep.goal[1]),
-             "final_distance_mm": ep.final_distance_mm, "outcome": ep.outcome, "duration_s": ep.duration_s}
+             "final_distance_mm": ep.final_distance_mm, "outcome": ep.outcome, "complete": ep.complete, "reason": ep.reason or ep.why_left_out
+             if not ep.complete else ep.reason, "steps": ep.steps_sent, "horizon": ep.horizon,
+             "duration_s": ep.duration_s}
             for ep in episodes]
 
 
@@ -321,7 +354,8 @@ def analyze_bags(bags: list[Path | str], out_dir: Path | str, design: TendonDesi
         dict with ``table1``, ``table2``, ``episodes`` (lists of row dicts keyed as the CSV
         columns, SI units but distances in mm as the column names say), ``lag_s`` (mode ->
         command-to-camera lag, s), ``camera_vs_truth`` (rows policy, mode, n,
-        joint_error_rad; empty without true_joint_states), ``lag_samples`` (mode ->
+        joint_error_rad; empty without true_joint_states), ``left_out`` (rows policy, mode,
+        episode_id, outcome, reason: the episodes that are no result), ``lag_samples`` (mode ->
         joint_states samples in the lag fit), ``notes`` (list of str), ``plots`` (Paths of
         the PNGs) and ``report`` (Path of report.md).
 
@@ -359,6 +393,7 @@ def analyze_bags(bags: list[Path | str], out_dir: Path | str, design: TendonDesi
                 notes.append(f"lag ({mode}): not estimated: no command moved a joint by more than "
                              f"{LAG_MOVE_RAD:g} rad with camera frames around it")
     result = {"table1": table1(all_episodes), "table2": table2(all_episodes), "episodes": episode_rows(all_episodes),
+              "left_out": left_out(all_episodes),
               "lag_s": lag, "lag_samples": lag_samples, "camera_vs_truth": camera_table(all_episodes), "notes": notes}
     write_csv(out / "table1.csv", TABLE1_COLUMNS, result["table1"])
     write_csv(out / "table2.csv", TABLE2_COLUMNS, result["table2"])

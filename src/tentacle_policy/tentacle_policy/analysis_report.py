@@ -63,7 +63,19 @@ def _paper1(mode: str) -> list[str]:
 def _table1_cells(result: dict) -> list[list]:
     """Table I rows as cells beside the paper's two stages (report and printed table alike)."""
     return [[r["policy"], r["mode"], r["n"], _fmt(r["mean_mm"], 2), _fmt(r["std_mm"], 2), _fmt(r["median_mm"], 2),
-             _fmt(r["max_mm"], 2), *_paper1(r["mode"])] for r in result["table1"]]
+             _fmt(r["max_mm"], 2), r["aborted"], *_paper1(r["mode"])] for r in result["table1"]]
+
+
+EMPTY = "  (no rows: no complete episode had the samples this table needs; see the notes)"
+
+
+def _left_out_lines(result: dict) -> list[str]:
+    """Why each episode that is no result was left out, counted by policy, mode and reason."""
+    counts: dict[tuple, int] = {}
+    for r in result.get("left_out", []):
+        key = (r["policy"], r["mode"], r["outcome"], r["reason"])
+        counts[key] = counts.get(key, 0) + 1
+    return [f"  {n} × {p} {m} {o}: {why}" for (p, m, o, why), n in counts.items()]
 
 
 def _table2_cells(result: dict) -> list[list]:
@@ -79,13 +91,15 @@ def _table2_cells(result: dict) -> list[list]:
 
 def format_tables(result: dict) -> str:
     """Table I and Table II as aligned plain text beside the paper's numbers (what the CLI prints)."""
-    lines = ["Table I: final distance to the goal (mm), per policy and mode"]
-    lines += _aligned(["policy", "mode", "n", "mean", "std", "median", "max", "paper pulley radii",
-                       "paper preloads"], _table1_cells(result))
-    lines += ["  (paper: mean ± std of 20 real episodes per stage and mode)", "",
-              "Table II: sim-vs-real error, mean over each episode, then over episodes"]
+    lines = ["Table I: final distance to the goal (mm), per policy and mode, complete episodes only"]
+    lines += _aligned(["policy", "mode", "n", "mean", "std", "median", "max", "aborted", "paper pulley radii",
+                       "paper preloads"], _table1_cells(result)) if result["table1"] else [EMPTY]
+    lines += ["  (paper: mean ± std of 20 real episodes per stage and mode)"]
+    if result.get("left_out"):
+        lines += [f"  left out, no result: {len(result['left_out'])} episode(s)"] + _left_out_lines(result)
+    lines += ["", "Table II: sim-vs-real error, mean over each episode, then over episodes"]
     lines += _aligned(["policy", "mode", "kind", "n", "joint (rad)", "end eff. (mm)", "paper joint (rad)",
-                       "paper end eff. (mm)"], _table2_cells(result))
+                       "paper end eff. (mm)"], _table2_cells(result)) if result["table2"] else [EMPTY]
     lines.append("  (the paper's Table II compares real and simulated states of the same action sequence: "
                  "kind same_commands)")
     lag = ", ".join(f"{m} {_fmt(v * 1e3, 1)} ms" for m, v in result["lag_s"].items())
@@ -218,9 +232,14 @@ def write_report(result: dict, bags: list[BagData], episodes: list[Episode], out
             lines.append(f"  - design from {source}: digest {d.digest()[:12]}, N={d.num_joints}, M={d.num_winches}")
     lines += ["", "## Table I: final distance to the goal (mm)", "",
               "Final distance = ‖measured end effector − goal‖ of the last end_effector sample at or before "
-              "the episode's END stamp. std is the sample standard deviation (ddof = 1; 0 for n = 1).", ""]
-    lines += _md_table(["policy", "mode", "n", "mean", "std", "median", "max", "paper, pulley-radii stage",
-                        "paper, preload stage"], _table1_cells(result))
+              "the episode's END stamp. std is the sample standard deviation (ddof = 1; 0 for n = 1). "
+              "Complete episodes only (reached or timeout, every step sent); `aborted` counts the episodes of "
+              "the same policy and mode that are no result (listed with their reasons below).", ""]
+    lines += _md_table(["policy", "mode", "n", "mean", "std", "median", "max", "aborted", "paper, pulley-radii stage",
+                        "paper, preload stage"], _table1_cells(result)) if result["table1"] else [EMPTY.strip()]
+    if result.get("left_out"):
+        lines += ["", f"Left out, no result: {len(result['left_out'])} episode(s)", ""]
+        lines += [f"- {line.strip()}" for line in _left_out_lines(result)]
     lines += ["", "Paper (Table I, 20 real episodes each, mean ± std): pulley-radii stage open 13.27 ± 7.28, "
               "closed 6.30 ± 2.87 mm; preload stage open 21.27 ± 7.26, closed 12.97 ± 4.39 mm.", "",
               "## Table II: sim-vs-real error", "",
@@ -235,7 +254,7 @@ def write_report(result: dict, bags: list[BagData], episodes: list[Episode], out
               "**This is the paper's Table II**: it compares the real robot's states with the simulated states of "
               "the same action sequence, so servo tracking and lag are part of its error.", ""]
     lines += _md_table(["policy", "mode", "kind", "n", "joint (rad)", "end effector (mm)", "paper joint (rad)",
-                        "paper end effector (mm)"], _table2_cells(result))
+                        "paper end effector (mm)"], _table2_cells(result)) if result["table2"] else [EMPTY.strip()]
     lines += ["", "Paper (Table II, 40 samples each): joint angle open 0.176 / closed 0.0932 rad; end effector "
               "open 17.523 / closed 10.877, printed as \"m\" but obviously mm (the chain is about 0.36 m long).", "",
               "Command → camera lag τ: the median, over the commands that move a joint by more than 0.02 rad in "
@@ -252,10 +271,13 @@ def write_report(result: dict, bags: list[BagData], episodes: list[Episode], out
                             for r in result["camera_vs_truth"]])
     lines += ["", "## Episodes", ""]
     lines += _md_table(["bag", "id", "policy", "mode", "goal (m)", "final distance (mm)", "published (mm)",
-                        "outcome", "duration (s)", "steps"],
+                        "outcome", "reason", "duration (s)", "steps sent", "steps analysed"],
                        [[ep.bag, ep.id, ep.policy_id, ep.mode, f"({ep.goal[0]:.3f}, {ep.goal[1]:.3f})",
-                         _fmt(ep.final_distance_mm, 2), _fmt(ep.published_distance_m * 1e3, 2) if ep.complete else "-",
-                         ep.outcome, _fmt(ep.duration_s, 2), len(ep.steps)] for ep in episodes])
+                         _fmt(ep.final_distance_mm, 2), _fmt(ep.published_distance_m * 1e3, 2) if ep.ended else "-",
+                         ep.outcome, (ep.reason or ep.why_left_out) if not ep.complete else ep.reason,
+                         _fmt(ep.duration_s, 2),
+                         f"{ep.steps_sent} of {ep.horizon}" if ep.horizon >= 0 else "-", len(ep.steps)]
+                        for ep in episodes])
     if plots:
         lines += ["", "## Plots", ""]
         for title, p in plots.items():

@@ -60,6 +60,9 @@ class ObservationPart:
     size: int
 
 
+GOAL_REGION_SLACK_M = 1e-9  # m: a goal on the region's rim, written in decimal, is inside
+
+
 def _field(meta: dict, dotted: str, source: Path):
     node = meta
     for key in dotted.split("."):
@@ -146,10 +149,21 @@ class PolicyArtifact:
                                 f"has a goal and no goal in its observation, a multi-goal one a region and the goal "
                                 f"observed")
         goals = meta.get("evaluation_goals_m")
-        self.evaluation_goals = None if goals is None else np.asarray(goals, dtype=float).reshape(-1, 2)
+        self.evaluation_goals = None if goals is None else self._points(goals, "evaluation_goals_m", src)
         self.success_radius = _number(meta, "distance.success_radius_m", src, lambda v: v > 0, "a radius > 0 (m)")
         self.policy_digest = policy_digest
         self.policy_id = f"{self.name}@{policy_digest[:12]}"
+
+    @staticmethod
+    def _points(value, field, src) -> np.ndarray:
+        try:
+            p = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            p = None
+        if p is None or p.ndim != 2 or p.shape[1] != 2 or len(p) == 0 or not np.all(np.isfinite(p)):
+            raise ArtifactError(f"{src}: field {field} must be a non-empty list of finite [x, y] in m, "
+                                f"got {str(value)[:80]}")
+        return p
 
     @staticmethod
     def _point(value, field, src) -> np.ndarray:
@@ -310,9 +324,17 @@ class PolicyArtifact:
 
     def check_goal(self, goal) -> str | None:
         """Why ``goal`` (2,) m cannot be asked of this policy, or None. A single-goal policy
-        does not observe the goal, so it can only be asked for its own."""
+        does not observe the goal, so it can only be asked for its own; a multi-goal one was
+        trained on the goals of its region (a disk in frame base), and outside it its commands
+        mean nothing (they may sweep the winches across their range)."""
         g = self._goal(goal)
         if self.goal is not None and np.linalg.norm(g - self.goal) > 1e-6:
             return (f"goal: policy {self.name} was trained for the single goal ({self.goal[0]:g}, {self.goal[1]:g}) m "
                     f"and does not observe the goal; ({g[0]:g}, {g[1]:g}) cannot be asked of it")
+        if self.goal_region is not None:
+            (cx, cy), radius = self.goal_region
+            off = float(np.hypot(g[0] - cx, g[1] - cy))
+            if off > radius + GOAL_REGION_SLACK_M:
+                return (f"goal: ({g[0]:g}, {g[1]:g}) m is {off * 1e3:.1f} mm from the centre ({cx:g}, {cy:g}) m of "
+                        f"policy {self.name}'s goal region, whose radius is {radius * 1e3:g} mm")
         return None

@@ -95,7 +95,10 @@ class EpisodeEvent:
     closed_loop: bool
     policy_id: str
     outcome: int
-    final_distance: float  # m, as published
+    final_distance: float  # m, as published (NaN: unknown)
+    reason: str = ""  # why it ended (bags recorded before the field existed: "")
+    steps: int = -1  # control steps sent (-1: not recorded)
+    horizon: int = -1  # control steps it was to run (-1: not recorded)
 
 
 @dataclasses.dataclass
@@ -261,25 +264,40 @@ def _read_designs(path, read_path, topics, messages, origin, notes) -> list[tupl
     return designs
 
 
-def _positions(path, topic, samples, names, origin, notes, kind) -> Series:
-    """A JointState topic as a Series, positions mapped by name (or in order when unnamed)."""
-    t, rows, bad = [], [], 0
+def _positions(path, topic, samples, names, origin, notes, kind, partial=False, repeats=False) -> Series:
+    """A JointState topic as a Series, positions mapped by name (or in order when unnamed).
+
+    ``partial``: a message may name some of ``names`` only (the driver publishes the servos
+    that answered in a cycle); the others keep their last value, and rows start once each
+    has one. ``repeats``: a message with the stamp and positions of the one before is the
+    same sample sent again (the policy's command keep-alive) and is one row, not two.
+    """
+    t, rows, bad, repeated = [], [], 0, 0
+    last = np.full(len(names), np.nan)
     for log_time, msg in samples:
         pos = np.asarray(msg.position, dtype=np.float64)
         got = list(msg.name)
         if got:
-            if sorted(got) != sorted(names) or len(got) != len(pos):
+            known = set(got) <= set(names) if partial else sorted(got) == sorted(names)
+            if not known or len(got) != len(pos) or len(set(got)) != len(got):
                 bad += 1
                 continue
             index = {n: i for i, n in enumerate(got)}
-            pos = pos[[index[n] for n in names]]
+            pos = np.array([pos[index[n]] if n in index else last[k] for k, n in enumerate(names)])
         elif len(pos) != len(names):
             bad += 1
             continue
-        if not np.all(np.isfinite(pos)):
+        if not np.all(np.isfinite(pos[[n in got for n in names]] if got and partial else pos)):
             bad += 1
             continue
-        t.append(_stamp_ns(msg.header.stamp, log_time))
+        last = pos
+        if not np.all(np.isfinite(pos)):
+            continue  # partial, and some winch has not been heard from yet
+        stamp = _stamp_ns(msg.header.stamp, log_time)
+        if repeats and t and stamp == t[-1] and np.array_equal(pos, rows[-1]):
+            repeated += 1
+            continue
+        t.append(stamp)
         rows.append(pos)
     if bad:
         notes.append(f"{path}: {bad} {topic} message(s) skipped: not exactly the {kind} names "
@@ -314,6 +332,11 @@ def read_bag(path: str | Path, out_dir: str | Path, design: TendonDesign | None 
     # Designs: the recorder's metadata records (the YAML it wrote), else the design topic.
     designs = _read_designs(path, read_path, topics, messages, origin, notes)
     if design is not None:  # after the bag's designs: their notes are still given
+        recorded = sorted({d.digest() for _, d, _ in designs} - {design.digest()})
+        if recorded:  # an error of the wrong design is no sim-vs-real error: say it loudly
+            notes.append(f"{path}: WARNING: --design has digest {design.digest()[:12]}, the bag recorded "
+                         f"{', '.join(r[:12] for r in recorded)}; every error below is against --design, "
+                         "not the design the rig ran")
         designs = [(-math.inf, design, "--design (overrides the bag)")]
     if not designs:
         raise AnalysisError(f"{path}: no design (neither a 'design' metadata record with 'yaml' nor a valid "
@@ -327,13 +350,15 @@ def read_bag(path: str | Path, out_dir: str | Path, design: TendonDesign | None 
     def states(name, names, kind):
         if name not in messages:
             return Series.empty(len(names))
-        return _positions(path, topics[name], messages[name], names, origin, notes, kind)
+        return _positions(path, topics[name], messages[name], names, origin, notes, kind,
+                          partial=name == "winch_states", repeats=name == "winch_commands")
 
     tip = [(_stamp_ns(msg.header.stamp, log_time), (msg.point.x, msg.point.y))
            for log_time, msg in messages.get("end_effector", [])]
     events = [EpisodeEvent((_stamp_ns(msg.stamp, log_time) - origin) / 1e9, int(msg.id), int(msg.event),
                            (msg.goal.x, msg.goal.y), bool(msg.closed_loop), str(msg.policy_id), int(msg.outcome),
-                           float(msg.final_distance)) for log_time, msg in messages["episode"]]
+                           float(msg.final_distance), str(getattr(msg, "reason", "")), int(getattr(msg, "steps", -1)),
+                           int(getattr(msg, "horizon", -1))) for log_time, msg in messages["episode"]]
     events.sort(key=lambda e: e.t)
     truth = states("true_joint_states", joints, "joint")
     bag = BagData(

@@ -5,8 +5,16 @@ latched ``design`` (checked against the policy's) and ``goal``; publishes ``winc
 ``episode`` (start and end of each episode), the latched ``goal`` in use and
 ``/diagnostics``. Works the same against the sim node and against driver + camera.
 
-Services: ``~/start_episode`` (tentacle_interfaces/srv/StartEpisode) queues episodes,
-``~/stop_episode`` (std_srvs/srv/Trigger) aborts the running one and drops the queue.
+Services: ``~/start_episode`` (tentacle_interfaces/srv/StartEpisode) queues episodes (at
+most :data:`MAX_REPETITIONS` per request and :data:`MAX_QUEUED` waiting; more is refused at
+once), ``~/stop_episode`` (std_srvs/srv/Trigger) aborts the running one and drops the queue.
+No request and no error of the policy module ends the node: a policy that fails (NaN, a
+wrong shape, an exception of any type) aborts its episode with the error as the reason, and
+the winches hold.
+
+While an episode runs, the last command is sent again every :data:`KEEPALIVE_S` with its
+own stamp (the same command, not a new step), so that the driver's command watchdog means
+"the policy is gone", not "a step is waiting for the chain to settle".
 The episode logic is :mod:`tentacle_policy.runtime` (pure); this module only adapts it.
 
 Parameters (validated at start; a bad one exits 1 naming it). Units SI (m, rad, s):
@@ -17,7 +25,7 @@ Parameters (validated at start; a bad one exits 1 naming it). Units SI (m, rad, 
   Default closed. ``excitation`` drives the policy design's excitation sequence
   (:mod:`tentacle_policy.excitation`) open loop instead of the policy, for identification;
   its episode events carry ``policy_id`` ``excitation@<digest of the sequence>``.
-* ``episodes`` (int >= 0): episodes queued as soon as the design matches; 0 = wait for the service.
+* ``episodes`` (int, 0 to :data:`MAX_REPETITIONS`): episodes queued as soon as the design matches; 0 = wait for the service.
 * ``goal`` (double[2] or []): the goal in frame base, m; [] = the latched ``goal`` topic,
   else the policy's own goal.
 * ``step_period_s`` (>= 0): fixed step length; 0 (default) = the settle rule, with
@@ -61,6 +69,9 @@ from .excitation import excitation_id, excitation_plan
 from .runtime import ABORTED, Episode, Inputs, StepTiming
 
 SETTLE_TICK_S = 0.01  # how often the settle rule is checked (steps last >= settle_time_s = 0.15 s)
+KEEPALIVE_S = 0.2  # s; under the driver's command_timeout_s (0.5 s) with room for a late tick
+MAX_REPETITIONS = 1000  # episodes one start_episode may ask for (20 per mode is the paper's protocol)
+MAX_QUEUED = 10000  # episodes waiting at most: a queue the node can hold and a user can still stop
 
 
 def _by_name(msg: JointState, names: list[str]) -> np.ndarray:
@@ -92,7 +103,7 @@ class PolicyNode(Node):
         self.excitation = excitation_plan(a.design)
         self.excitation_id = excitation_id(self.excitation)
         self.auto_episodes = declare(self, "episodes", 0, "episodes queued at start (0: wait for the service)",
-                                     minimum=0)
+                                     minimum=0, maximum=MAX_REPETITIONS)
         goal = declare(self, "goal", [], "goal (x, y) in frame base; [] = the goal topic or the policy's",
                        unit="m", item_type=float)
         if len(goal) not in (0, 2):
@@ -133,7 +144,9 @@ class PolicyNode(Node):
         self.topic_goal: np.ndarray | None = None
         self.episode: Episode | None = None
         self.episode_id = 0
-        self.queue: list[tuple[np.ndarray, bool]] = []
+        self.queue: list[list] = []  # [goal (2,) m, kind, count]: a run of equal episodes is one entry
+        self.last_command: JointState | None = None  # the running episode's last command message
+        self.last_sent = -math.inf
         self.stats = {"episodes": 0, "commands": 0, "rejected_inputs": 0, "settle_timeouts": 0}
         self.last_outcome = ""
 
@@ -235,17 +248,18 @@ class PolicyNode(Node):
         if self.episode is not None and not self._may_command():
             self._end(ABORTED, math.nan, "the design changed to one the policy was not trained for")
         if self.auto_episodes and self._may_command():
-            goal = self._default_goal()
-            self.queue += [(goal, self.mode)] * self.auto_episodes
+            self.queue.append([self._default_goal(), self.mode, self.auto_episodes])
             self.auto_episodes = 0
         self.publish_diagnostics()
 
     def on_goal(self, msg: PointStamped):
         p = msg.point
-        if msg.header.frame_id in ("", BASE_FRAME) and math.isfinite(p.x) and math.isfinite(p.y):
-            self.topic_goal = np.array([p.x, p.y])
-        else:
-            self._reject("goal", f"must be finite and in frame {BASE_FRAME!r}")
+        if msg.header.frame_id not in ("", BASE_FRAME) or not (math.isfinite(p.x) and math.isfinite(p.y)):
+            return self._reject("goal", f"must be finite and in frame {BASE_FRAME!r}")
+        goal = np.array([p.x, p.y])
+        if self.artifact.goal is None and (why := self.artifact.check_goal(goal)):
+            return self._reject("goal", why)  # a single-goal policy's own goal echoed back is fine
+        self.topic_goal = goal
 
     def _may_command(self) -> bool:
         return self.design_ok or (self.allow_mismatch and self.design_seen)
@@ -271,17 +285,30 @@ class PolicyNode(Node):
             response.success, response.message = False, f"refused: {why}"
             return response
         n = max(1, int(request.repetitions))
-        response.first_episode_id = self.episode_id + len(self.queue) + (self.episode is not None) + 1
+        if n > MAX_REPETITIONS:
+            response.success, response.message = False, (
+                f"refused: repetitions must be at most {MAX_REPETITIONS}, got {request.repetitions}")
+            return response
+        if self.queued + n > MAX_QUEUED:
+            response.success, response.message = False, (
+                f"refused: {self.queued} episodes queued, and at most {MAX_QUEUED} may wait")
+            return response
+        # episode_id is the running (or last) episode's; the queued ones come next, in order
+        response.first_episode_id = self.episode_id + self.queued + 1
         kind = "excitation" if request.excitation else "closed" if request.closed_loop else "open"
-        self.queue += [(goal, kind)] * n
+        self.queue.append([goal, kind, n])
         response.success = True
         response.message = (f"queued {n} {kind} episode(s) to "
                             f"({goal[0]:g}, {goal[1]:g}) m, ids from {response.first_episode_id}")
         self.get_logger().info(response.message)
         return response
 
+    @property
+    def queued(self) -> int:
+        return sum(entry[2] for entry in self.queue)
+
     def on_stop_episode(self, _request, response):
-        dropped = len(self.queue)
+        dropped = self.queued
         self.queue.clear()
         running = self.episode is not None
         if running:
@@ -293,12 +320,23 @@ class PolicyNode(Node):
 
     # -- the control loop ---------------------------------------------------------------
     def on_tick(self):
+        try:
+            self._tick()
+        except Exception as exc:  # noqa: BLE001 -- a bug here must not leave the winches unwatched
+            self.get_logger().error(f"control tick failed: {type(exc).__name__}: {exc}", throttle_duration_sec=1.0)
+            if self.episode is not None:
+                self._end(ABORTED, math.nan, f"internal error: {type(exc).__name__}: {exc}")
+
+    def _tick(self):
         now = self._now()
         if self.episode is None:
             self.fault = None  # a fault between episodes concerns none of them
             if not self.queue or not self._may_command():
                 return
-            goal, kind = self.queue.pop(0)
+            goal, kind, _ = self.queue[0]
+            self.queue[0][2] -= 1
+            if self.queue[0][2] == 0:
+                self.queue.pop(0)
             self.episode_id += 1
             plan = self.excitation if kind == "excitation" else None
             self.episode = Episode(self.artifact, goal, kind == "closed", self.timing, self.max_input_age_s,
@@ -316,15 +354,20 @@ class PolicyNode(Node):
             self.get_logger().info(f"episode {self.episode_id} started ({what}, {ep.horizon} steps, "
                                    f"goal ({ep.goal[0]:g}, {ep.goal[1]:g}) m)")
         if out.command is not None:
-            self._command(out.command)
+            self._command(out.command, now)
+        elif out.ended is None and self.last_command is not None and now - self.last_sent >= KEEPALIVE_S:
+            self.cmd_pub.publish(self.last_command)  # the same message: its stamp says it is no new step
+            self.last_sent = now
         if out.ended is not None:
             self._end(*out.ended)
 
-    def _command(self, command: np.ndarray) -> None:
+    def _command(self, command: np.ndarray, now: float) -> None:
         # Already checked, once, in this process: every command of an Episode is the artifact's
         # (act / checked: finite, inside the winch limits; the start state clipped at load). The
         # driver clamps again in its own process, before the Goal Position register.
-        self.cmd_pub.publish(winch_command(command, self.get_clock().now().to_msg(), self.winch_names))
+        self.last_command = winch_command(command, self.get_clock().now().to_msg(), self.winch_names)
+        self.last_sent = now
+        self.cmd_pub.publish(self.last_command)
         self.stats["commands"] += 1
 
     def _end(self, outcome: str, dist: float, reason: str) -> None:
@@ -333,7 +376,7 @@ class PolicyNode(Node):
             self._event(EpisodeMsg.EVENT_START, EpisodeMsg.OUTCOME_NONE, 0.0)
         if math.isnan(dist) and self.inputs.end_effector is not None:
             dist = float(np.linalg.norm(self.inputs.end_effector - ep.goal))
-        self._event(EpisodeMsg.EVENT_END, contract.OUTCOME_VALUES[outcome], dist)
+        self._event(EpisodeMsg.EVENT_END, contract.OUTCOME_VALUES[outcome], dist, reason)
         self.stats["episodes"] += 1
         self.stats["settle_timeouts"] += ep.settle_timeouts
         self.last_outcome = f"episode {self.episode_id}: {outcome}, {dist * 1e3:.2f} mm ({reason})"
@@ -343,14 +386,17 @@ class PolicyNode(Node):
             self.get_logger().warning(text)
         else:
             self.get_logger().info(text)
-        self.episode = None
+        self.episode = self.last_command = None
         self.publish_diagnostics()
 
-    def _event(self, event: int, outcome: int, dist: float) -> None:
+    def _event(self, event: int, outcome: int, dist: float, reason: str = "") -> None:
         ep = self.episode
+        end = event == EpisodeMsg.EVENT_END
+        # an unknown or non-finite distance is NaN, never a number that reads as a result
         msg = EpisodeMsg(id=self.episode_id, event=event, stamp=self.get_clock().now().to_msg(),
                          closed_loop=ep.closed_loop, policy_id=self.episode_policy_id, outcome=outcome,
-                         final_distance=float(dist) if math.isfinite(dist) else 0.0)
+                         final_distance=(float(dist) if math.isfinite(dist) else math.nan) if end else 0.0,
+                         reason=reason, steps=ep.steps if end else 0, horizon=ep.horizon)
         msg.goal.x, msg.goal.y = float(ep.goal[0]), float(ep.goal[1])
         self.episode_pub.publish(msg)
 
@@ -376,7 +422,7 @@ class PolicyNode(Node):
             level, message = DiagnosticStatus.OK, "idle" + (f"; last {self.last_outcome}" if self.last_outcome else "")
         values = {"policy_id": self.artifact.policy_id, "design": self.design_state,
                   **{f"{k}_age_s": f"{age:.3f}" for k, age in self.inputs.ages(now).items()},
-                  **{k: str(v) for k, v in self.stats.items()}, "queued": str(len(self.queue))}
+                  **{k: str(v) for k, v in self.stats.items()}, "queued": str(self.queued)}
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status.append(DiagnosticStatus(level=level, name=f"{self.get_fully_qualified_name()}: policy",

@@ -18,7 +18,14 @@ the next command of the policy's rollout on its own model (the paper's open loop
 ignored). In both modes a stale input (older than ``max_input_age_s``) holds the episode
 (no new command) and aborts it after ``stale_timeout_s``; a non-finite input aborts at once.
 Every command goes through :meth:`PolicyArtifact.command`, so it is finite and inside the
-winch limits. All times are seconds on one clock (the node's).
+winch limits; any error of the policy module (a NaN, a wrong shape, an exception of any
+type, in its open-loop rollout or at a step) aborts the episode with the error as its
+reason, and the winches hold the last command. All times are seconds on one clock (the
+node's).
+
+Outcomes: ``reached`` and ``timeout`` (not within ``reach_tolerance_m``) end an episode that
+ran all its steps; everything that stops it earlier is ``aborted``, the wall-time budget
+``episode_timeout_s`` included: an aborted episode is a record of why, never a result.
 """
 from __future__ import annotations
 
@@ -36,6 +43,12 @@ REACHED = OUTCOME_NAMES[OUTCOME_REACHED]
 TIMEOUT = OUTCOME_NAMES[OUTCOME_TIMEOUT]
 ABORTED = OUTCOME_NAMES[OUTCOME_ABORTED]
 TIMER_JITTER_S = 0.002  # how early an rclpy timer tick may come on a loaded machine
+
+
+def _policy_error(where: str, exc: Exception) -> str:
+    """The abort reason for an error of the policy (its type named: a torch.jit.Error says so)."""
+    text = str(exc).strip().splitlines()
+    return f"the policy failed at {where}: {type(exc).__name__}: {text[-1] if text else 'no message'}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,11 +165,7 @@ class Episode:
         self.max_input_age_s, self.stale_timeout_s = max_input_age_s, stale_timeout_s
         self.episode_timeout_s, self.reach_tolerance_m = episode_timeout_s, reach_tolerance_m
         self.settle = Settle(timing)
-        if plan is not None:
-            self.plan = np.asarray(plan, dtype=np.float64)
-        else:
-            self.plan = None if closed_loop else artifact.rollout_model(goal=self.goal)["commands"]
-        self.horizon = artifact.horizon if self.plan is None else len(self.plan)
+        self.plan, self.horizon = None, artifact.horizon
         self.step = -1  # -1: homing; 0..horizon-1: the step whose command is in force
         self.started_at = None
         self.stale_since = None
@@ -165,6 +174,20 @@ class Episode:
         self.last_command = artifact.start_winch_angles.copy()
         self.settle.restart(self.last_command, now)
         self._pending = Output(command=self.last_command.copy())
+        self._error = None
+        if plan is not None:
+            self.plan = np.asarray(plan, dtype=np.float64)
+        elif not closed_loop:
+            try:  # the policy module runs here (its whole rollout on its model): it may fail in any way
+                self.plan = artifact.rollout_model(goal=self.goal)["commands"]
+            except Exception as exc:  # noqa: BLE001 -- any error of the policy aborts, see the docstring
+                self.plan, self._error = None, _policy_error("its open-loop rollout", exc)
+        self.horizon = artifact.horizon if self.plan is None else len(self.plan)
+
+    @property
+    def steps(self) -> int:
+        """Control steps whose command was sent (0 while homing)."""
+        return self.step + 1
 
     def feed(self, which: str, now: float, values) -> None:
         self.settle.add(which, now, values)
@@ -182,10 +205,10 @@ class Episode:
         if self._pending is not None:
             out, self._pending = self._pending, None
             return out
-        if fault:
-            return self._finish(ABORTED, inputs, fault)
+        if fault or self._error:
+            return self._finish(ABORTED, inputs, fault or self._error)
         if self.started_at is not None and now - self.started_at > self.episode_timeout_s:
-            return self._finish(TIMEOUT, inputs, f"episode_timeout_s ({self.episode_timeout_s:g} s) ran out at "
+            return self._finish(ABORTED, inputs, f"episode_timeout_s ({self.episode_timeout_s:g} s) ran out at "
                                                  f"step {self.step + 1} of {self.horizon}")
         stale = [k for k, age in inputs.ages(now).items() if age > self.max_input_age_s]
         if stale:
@@ -219,8 +242,9 @@ class Episode:
                 command = self.artifact.act(obs)
             else:
                 command = self.artifact.checked(self.plan[self.step])
-        except ValueError as exc:  # never an unchecked command: abort and hold
-            out.ended = self._finish(ABORTED, inputs, str(exc)).ended
+        except Exception as exc:  # noqa: BLE001 -- never an unchecked command: abort and hold
+            self.step -= 1  # its command was never sent
+            out.ended = self._finish(ABORTED, inputs, _policy_error(f"step {self.step + 2}", exc)).ended
             return out
         self.last_command = command
         self.settle.restart(command, now)

@@ -81,9 +81,13 @@ def point_stamped(ns, xy):
 
 
 def episode_msg(ns, ep, event, outcome=0, final_distance=0.0):
+    end = event == 1
+    k = len(ep["commands"])
     return T["tentacle_interfaces/msg/Episode"](
         id=ep["id"], event=event, stamp=stamp(ns), goal=point(ep["goal"]), closed_loop=ep["closed"],
-        policy_id=ep["policy_id"], outcome=outcome, final_distance=final_distance)
+        policy_id=ep["policy_id"], outcome=outcome, final_distance=final_distance,
+        reason=ep.get("reason", f"{k} steps done") if end else "", steps=k if end else 0,
+        horizon=ep.get("horizon", k))
 
 
 def design_msg(design: TendonDesign, name: str):
@@ -169,10 +173,11 @@ def write_bag(path, design, episodes, *, lag=0.02, step=0.05, rate=100.0, joint_
 def standard_episodes(design, seed=0):
     rng = np.random.default_rng(seed)
     spec = [(1, POLICY, False, 20), (2, POLICY, True, 20), (3, POLICY, False, 20), (4, "direct", True, 12),
-            (5, POLICY, True, 8)]
+            (5, POLICY, True, 8), (6, POLICY, True, 6)]
     eps = [{"id": i, "policy_id": p, "closed": c, "goal": (0.25 + 0.01 * i, 0.1 - 0.02 * i),
-            "commands": commands(rng, design, k), "outcome": (2, 3, 0, 1, 0)[i - 1]} for i, p, c, k in spec]
-    eps[-1]["end"] = False
+            "commands": commands(rng, design, k), "outcome": (2, 1, 1, 1, 0, 3)[i - 1]} for i, p, c, k in spec]
+    eps[4]["end"] = False  # a killed node: START, no END
+    eps[5].update(horizon=20, reason="inputs older than max_input_age_s (0.5 s) for 2 s: joint_states")
     return eps
 
 
@@ -207,7 +212,8 @@ def test_exact_servo_both_kinds_find_the_camera_offsets_and_the_lag(design, tmp_
         assert r["joint_error_rad"] == pytest.approx(0.02, abs=1e-12), r
         assert r["end_effector_error_mm"] == pytest.approx(5.0, abs=EXACT), r
     assert row(result["table2"], policy="ppo", mode="open", kind="same_commands")["n"] == 2
-    assert row(result["table2"], policy="ppo", mode="closed", kind="same_commands")["n"] == 1  # ep 5 is incomplete
+    # ep 5 has no END, ep 6 was aborted: neither is a result
+    assert row(result["table2"], policy="ppo", mode="closed", kind="same_commands")["n"] == 1
     # camera 20 ms late, sampled every 10 ms: the delay is known to within a sample period
     assert set(result["lag_s"]) == {"open", "closed"}
     for lag in result["lag_s"].values():
@@ -271,21 +277,26 @@ def test_table1_statistics_csv_columns_and_incomplete_episodes(design, tmp_path)
         assert r["max_mm"] == pytest.approx(d.max(), abs=EXACT)
 
     header, rows = read_csv(out / "table1.csv")
-    assert header == list(TABLE1_COLUMNS) == "policy,mode,n,mean_mm,std_mm,median_mm,max_mm".split(",")
+    assert header == list(TABLE1_COLUMNS) == "policy,mode,n,mean_mm,std_mm,median_mm,max_mm,aborted".split(",")
     assert [[float(x) for x in r[2:]] for r in rows] == [[r[c] for c in TABLE1_COLUMNS[2:]] for r in result["table1"]]
+    assert [r["aborted"] for r in result["table1"]] == [0, 0, 2]  # ppo closed: episodes 5 and 6
     header, rows = read_csv(out / "table2.csv")
     assert header == list(TABLE2_COLUMNS) == \
         "policy,mode,kind,n,joint_error_rad,end_effector_error_mm".split(",")
     assert len(rows) == 6
     header, rows = read_csv(out / "episodes.csv")
     assert header == list(EPISODE_COLUMNS) == \
-        "bag,episode_id,policy,mode,goal_x_m,goal_y_m,final_distance_mm,outcome,duration_s".split(",")
-    assert [(r[0], r[1], r[2], r[3], r[7]) for r in rows] == [
-        ("c.mcap", "1", "ppo", "open", "timeout"), ("c.mcap", "2", "ppo", "closed", "aborted"),
-        ("c.mcap", "3", "ppo", "open", "none"), ("c.mcap", "4", "direct", "closed", "reached"),
-        ("c.mcap", "5", "ppo", "closed", "incomplete")]
+        ("bag,episode_id,policy,mode,goal_x_m,goal_y_m,final_distance_mm,outcome,complete,reason,steps,horizon,"
+         "duration_s").split(",")
+    assert [(r[0], r[1], r[2], r[3], r[7], r[8]) for r in rows] == [
+        ("c.mcap", "1", "ppo", "open", "timeout", "True"), ("c.mcap", "2", "ppo", "closed", "reached", "True"),
+        ("c.mcap", "3", "ppo", "open", "reached", "True"), ("c.mcap", "4", "direct", "closed", "reached", "True"),
+        ("c.mcap", "5", "ppo", "closed", "incomplete", "False"), ("c.mcap", "6", "ppo", "closed", "aborted", "False")]
+    assert rows[5][9:12] == [eps[5]["reason"], "6", "20"] and math.isnan(float(rows[5][6]))  # no result
+    assert "no END" in rows[4][9]
+    assert [r["reason"] for r in result["left_out"]] == [rows[4][9], eps[5]["reason"]]
     for r, tl in zip(rows[:4], timeline):
-        assert float(r[8]) == pytest.approx((tl["end"] - tl["start"]) / 1e9, abs=1e-6)
+        assert float(r[12]) == pytest.approx((tl["end"] - tl["start"]) / 1e9, abs=1e-6)
         assert float(r[6]) == pytest.approx(final[int(r[1])], abs=EXACT)
     assert float(rows[0][4]) == eps[0]["goal"][0] and float(rows[0][5]) == eps[0]["goal"][1]
     assert any("episode 5" in n and "incomplete" in n for n in result["notes"]), result["notes"]

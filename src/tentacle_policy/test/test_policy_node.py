@@ -1,13 +1,18 @@
-"""The policy node in its own process, against the sim node and against this test as the plant."""
+"""The policy node in its own process, against the sim node and against this test as the plant;
+and against hostile requests and a policy that fails: every request answered, no node killed."""
+import json
 import math
+import shutil
 import threading
+import time
 
 import numpy as np
 import pytest
 
 from tentacle_interfaces import contract
 from tentacle_model.names import joint_names, winch_names
-from tentacle_policy.artifact import PolicyArtifact
+from tentacle_model.paths import POLICY_FILE, POLICY_WEIGHTS_FILE
+from tentacle_policy.artifact import PolicyArtifact, resolve_policy
 
 NS = "/tentacle"
 REACHED, TIMEOUT, ABORTED = 1, 2, 3
@@ -25,9 +30,10 @@ class PolicyGraph:
 
         self.ros, self.lock = ros, threading.Lock()
         self.episodes, self.commands, self.diagnostics = [], [], []
+        self.repeats = []  # keep-alives: a command sent again with its own stamp (no new step)
         node = ros.node
         node.create_subscription(Episode, f"{NS}/episode", self._keep(self.episodes), contract.qos_profile("episode"))
-        node.create_subscription(JointState, f"{NS}/winch_commands", self._keep(self.commands),
+        node.create_subscription(JointState, f"{NS}/winch_commands", self._on_command,
                                  contract.qos_profile("winch_commands"))
         node.create_subscription(DiagnosticArray, "/diagnostics", self._keep(self.diagnostics),
                                  contract.qos_profile("/diagnostics"))
@@ -40,6 +46,14 @@ class PolicyGraph:
             with self.lock:
                 into.append(msg)
         return keep
+
+    def _on_command(self, msg):
+        with self.lock:
+            last = self.commands[-1] if self.commands else None
+            if last is not None and last.header.stamp == msg.header.stamp and last.position == msg.position:
+                self.repeats.append(msg)
+            else:
+                self.commands.append(msg)
 
     def design_matched(self):
         with self.lock:
@@ -234,3 +248,131 @@ def test_stale_input_holds_then_aborts_and_nan_never_reaches_a_motor(launch, gra
     assert_within_limits(sent, artifact)
     assert np.all(sent[n3 + 2:] == artifact.winch_limits[:, 1])  # clipped to 2π, never 7.0 ± 0.5
     assert policy.alive() and policy.stop() == 0
+
+
+# --- hostile requests, failing policies ----------------------------------------------------
+def _hostile_module(kind: str, num_winches: int):
+    """A TorchScript policy that passes the loader's probe (a zero observation) and then fails:
+    ``nan`` returns NaN, ``shape`` one action too many, ``raise`` raises (torch.jit.Error)."""
+    import torch
+
+    class Hostile(torch.nn.Module):
+        def __init__(self, code: int, m: int):
+            super().__init__()
+            self.code, self.m = code, m
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            out = torch.zeros(obs.shape[0], self.m, dtype=obs.dtype)
+            if bool((obs.abs().sum() == 0).item()):
+                return out
+            if self.code == 0:
+                return out / out  # 0 / 0: NaN
+            if self.code == 1:
+                return torch.zeros(obs.shape[0], self.m + 1, dtype=obs.dtype)
+            raise RuntimeError("hostile policy: this module raises on every real observation")
+
+    return torch.jit.script(Hostile({"nan": 0, "shape": 1, "raise": 2}[kind], num_winches))
+
+
+def hostile_artifact(tmp_path, kind: str, base: str = "e2_stage1_direct"):
+    src = resolve_policy(base)
+    out = tmp_path / f"hostile_{kind}"
+    out.mkdir()
+    meta = json.loads((src / POLICY_FILE).read_text())
+    meta["name"] = f"hostile_{kind}"
+    (out / POLICY_FILE).write_text(json.dumps(meta))
+    _hostile_module(kind, meta["action"]["size"]).save(str(out / POLICY_WEIGHTS_FILE))
+    return out
+
+
+def call(graph, client, request, what):
+    future = client.call_async(request)
+    graph.ros.wait_for(future.done, 10, what)
+    return future.result()
+
+
+def test_start_requests_beyond_the_bounds_goals_outside_the_region_and_ids(launch, graph):
+    artifact = PolicyArtifact.load("e3_direct")
+    centre, radius = artifact.goal_region
+    sim = start_sim(launch, "e3_direct")
+    policy = start_policy(launch, "e3_direct", "step_period_s:=0.02")
+    inside = centre + [0.6 * radius, 0.0]
+    # what an rclpy client sends for repetitions=-1, and 1e9: refused at once, the node alive
+    for reps in (4294967295, 1_000_000_000, 1001):
+        reply = graph.start(policy, repetitions=reps, goal=inside)
+        assert not reply.success and "repetitions must be at most 1000" in reply.message, reply.message
+        assert policy.alive(), policy.output()
+    for goal in ((5.0, 0.0), (1e30, 1e30), tuple(centre + [radius + 0.001, 0.0])):
+        reply = graph.start(policy, goal=goal)
+        assert not reply.success and "goal region" in reply.message, (goal, reply.message)
+    with graph.lock:
+        assert graph.episodes == [] and graph.commands == []
+
+    first = graph.start(policy, repetitions=2, goal=inside)
+    assert first.success, first.message
+    graph.ros.wait_for(lambda: any(e.event == 0 for e in list(graph.episodes)), 30, "the first episode to start")
+    later = graph.start(policy, repetitions=1, goal=centre)  # asked while episode `first` runs
+    assert later.success and later.first_episode_id == first.first_episode_id + 2, (first, later)
+    end = graph.ended(later.first_episode_id, policy, timeout=90)
+    assert (end.goal.x, end.goal.y) == tuple(centre) and end.outcome == REACHED
+    assert end.steps == end.horizon == artifact.horizon and math.isfinite(end.final_distance)
+    assert sim.alive() and policy.alive()
+    assert policy.stop() == 0 and not policy.alive()
+
+
+@pytest.mark.parametrize("kind", ["nan", "shape", "raise"])
+def test_a_failing_policy_aborts_its_episode_with_the_reason_and_the_node_lives(launch, graph, ros, tmp_path, kind):
+    directory = hostile_artifact(tmp_path, kind)
+    artifact = PolicyArtifact.load(directory)
+    plant = Plant(ros, artifact.design)
+    policy = start_policy(launch, str(directory), "step_period_s:=0.05", "max_input_age_s:=0.3",
+                          "stale_timeout_s:=1.0")
+    first = graph.start(policy, closed=False)  # open loop: the rollout runs the module at the start
+    assert first.success, first.message
+    end = graph.ended(first.first_episode_id, policy)
+    assert end.outcome == ABORTED and end.steps == 0 and "the policy failed at its open-loop rollout" in end.reason
+    assert policy.alive(), policy.output()
+    closed = graph.start(policy, closed=True)
+    end = graph.ended(closed.first_episode_id, policy)
+    assert end.outcome == ABORTED and "the policy failed at step 1" in end.reason, end.reason
+    assert end.steps == 0 and end.horizon == artifact.horizon
+    with graph.lock:  # only the start state was ever commanded
+        sent = np.array([c.position for c in graph.commands])
+    assert_within_limits(sent, artifact)
+    assert np.allclose(sent, artifact.start_winch_angles)
+
+    # no end effector ever seen in this episode's start: the distance is unknown, NaN, never 0
+    plant.mode = "silent"
+    time.sleep(0.6)  # the last measurements are now older than max_input_age_s
+    silent = graph.start(policy, closed=True)
+    end = graph.ended(silent.first_episode_id, policy)
+    assert end.outcome == ABORTED and "max_input_age_s" in end.reason
+    # the node kept the driver's watchdog fed while it held the start state
+    with graph.lock:
+        repeats = [r for r in graph.repeats if r.header.stamp == graph.commands[-1].header.stamp]
+    assert len(repeats) >= 2, "no keep-alive while the episode held"
+    assert policy.alive() and policy.stop() == 0 and not policy.alive(), policy.output()
+    assert "Traceback" not in policy.output(), policy.output()
+
+
+def test_unknown_distance_is_nan(launch, graph, ros):
+    artifact = PolicyArtifact.load("e2_stage1_direct")
+    plant = Plant(ros, artifact.design)
+    plant.mode = "silent"  # a design, and never a measurement
+    policy = start_policy(launch, "e2_stage1_direct", "stale_timeout_s:=0.5")
+    reply = graph.start(policy)
+    end = graph.ended(reply.first_episode_id, policy)
+    assert end.outcome == ABORTED and math.isnan(end.final_distance) and end.steps == 0, end
+    assert policy.stop() == 0
+
+
+def test_a_malformed_artifact_is_one_line_naming_the_field(launch, tmp_path):
+    directory = tmp_path / "broken"
+    shutil.copytree(resolve_policy("e3_direct"), directory)
+    meta = json.loads((directory / POLICY_FILE).read_text())
+    meta["evaluation_goals_m"] = [[0.1, 0.2], [0.3]]
+    (directory / POLICY_FILE).write_text(json.dumps(meta))
+    proc = start_policy(launch, str(directory))
+    assert proc.proc.wait(60) == 1
+    out = proc.output()
+    assert "field evaluation_goals_m must be a non-empty list of finite [x, y]" in out and "Traceback" not in out, out
