@@ -239,3 +239,56 @@ def sdk_bus():
     yield make
     for bus in opened:
         bus.close()
+
+
+# --- policies that fail, for the fault tests of the policy node and the experiment ---------
+FAILING_POLICY_KINDS = ("nan", "shape", "raise", "once")
+
+
+def _failing_module(kind: str, inner):
+    """A TorchScript policy that passes the loader's probe (its first call, a zero
+    observation) and then fails: ``nan`` returns NaN, ``shape`` one action too many, ``raise``
+    raises (torch.jit.Error) on every later call, ``once`` raises on its second call only (the
+    first real one) and is ``inner`` otherwise."""
+    import torch
+
+    class Failing(torch.nn.Module):
+        def __init__(self, code: int, inner):
+            super().__init__()
+            self.code, self.inner, self.calls = code, inner, 0
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            self.calls += 1
+            out = self.inner(obs)
+            if self.calls == 1 or (self.code == 3 and self.calls != 2):
+                return out
+            if self.code == 0:
+                return out * float("nan")
+            if self.code == 1:
+                return torch.cat([out, out[:, :1]], dim=1)
+            raise RuntimeError("failing policy: raised, as it was made to")
+
+    return torch.jit.script(Failing(FAILING_POLICY_KINDS.index(kind), inner))
+
+
+@pytest.fixture
+def failing_policy(tmp_path):
+    """``failing_policy(kind, base="e2_stage1_direct")`` -> the directory of a copy of policy
+    ``base`` (same design and metadata, name ``failing_<kind>``) whose module fails as
+    :func:`_failing_module` says."""
+    def make(kind: str, base: str = "e2_stage1_direct") -> Path:
+        import json
+
+        import torch
+        from tentacle_model.paths import POLICY_FILE, POLICY_WEIGHTS_FILE
+        from tentacle_policy.artifact import resolve_policy
+
+        src, out = resolve_policy(base), tmp_path / f"failing_{kind}"
+        out.mkdir()
+        meta = json.loads((src / POLICY_FILE).read_text())
+        meta["name"] = f"failing_{kind}"
+        (out / POLICY_FILE).write_text(json.dumps(meta))
+        inner = torch.jit.load(str(src / POLICY_WEIGHTS_FILE), map_location="cpu")
+        _failing_module(kind, inner).save(str(out / POLICY_WEIGHTS_FILE))
+        return out
+    return make

@@ -8,6 +8,7 @@ rig's figures are the `identify` command's (README of tentacle_policy).
 """
 import csv
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -34,7 +35,7 @@ def test_an_excitation_bag_identifies_the_sim_nodes_design(tmp_path):
     # (settle_time_s unchanged, so identify finds as many settled samples), in half the time
     log = _run(["tentacle-experiment", "--graph", "sim", "--excitation", "--episodes", "1", "--out", str(out),
                 "--bags", str(bags), "--param", "sim_node.max_winch_speed:=30.0"], timeout=400)
-    assert "episode 1/1 (excitation)" in log, log
+    assert re.search(r"experiment: excitation episode \d+: (reached|timeout) after (\d+) of \2 steps", log), log
     with open(out / "table2.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert {r["mode"] for r in rows} == {"excitation"}  # in Table II, and not in Table I:

@@ -29,8 +29,15 @@ values; two facts hold for every chain):
   that difference is a floor under any fit's residual; :func:`hysteresis_floor` measures it
   on commands the excitation visits from both sides.
 
-Uncertainty: the Gauss-Newton covariance s² (JᵀJ)⁻¹ (s² the residual variance per degree of
-freedom), checked by a bootstrap that resamples whole episodes.
+When the data cannot say (:func:`refusals`): ``identify`` refuses data whose Jacobian over the
+free parameters has rank below their number minus the gauge, with fewer than
+:data:`MIN_SAMPLES_PER_PARAMETER` settled samples per free parameter, or without an
+excitation episode. Forced past that, a free parameter with weight in a null direction of
+that Jacobian is *unidentified* (:attr:`Fit.identified` False, stderr NaN): no data move it.
+
+Uncertainty: the Gauss-Newton covariance s² (JᵀJ)⁺ over the identified directions (s² the
+residual variance per degree of freedom, residuals minus rank), checked by a bootstrap that
+resamples whole episodes (at least 2).
 """
 from __future__ import annotations
 
@@ -54,6 +61,16 @@ SCALE = {"flexion_radii": 1e-4, "winch_radii": 1e-4, "link_lengths": 1e-4, "pre_
 CAMERA_SIGMA_JOINT_RAD = 0.002  # the camera estimator's joint noise (bench_vision, p95 0.002 rad)
 CAMERA_SIGMA_TIP_M = 0.5e-3
 RANK_TOLERANCE = 1e-6  # singular values below this × the largest count as zero
+#: a free parameter whose unit vector projects onto the null space by more than this is
+#: unidentified; a parameter outside every exact null direction keeps ~1e-15 there (round-off)
+NULL_WEIGHT = 1e-3
+#: settled samples per free parameter below which ``identify`` refuses. Rank only says which
+#: directions are seen, not how well: a handful of poses per parameter leaves the smallest
+#: singular values set by single samples and the residual-based noise scale on few degrees of
+#: freedom. 3 per parameter gives K·N − P ≥ 8 P joint residuals of freedom (N = 3: σ known to
+#: ~7 % at P = 15); the excitation gives 8 (123 steps), its levels = 4 version 4.5, one policy
+#: episode of 20 steps 1.3.
+MIN_SAMPLES_PER_PARAMETER = 3
 
 
 class IdentifyError(ValueError):
@@ -206,6 +223,8 @@ class Fit:
     before: Residuals
     after: Residuals
     converged: bool
+    rank: int  # of the column-scaled Jacobian over the free parameters, at the fit
+    identified: np.ndarray  # (P,) bool: False for weight in a null direction (stderr NaN there)
 
     def design(self, meta_name: str = "identified") -> TendonDesign:
         """The identified build as a (validated) :class:`TendonDesign`."""
@@ -278,6 +297,19 @@ def _levenberg_marquardt(r, x, lo, hi, max_iter, tol):
     return x, cost, it, converged
 
 
+def _checked_layout(samples: Samples, design: TendonDesign, free) -> Layout:
+    unknown = [g for g in free if g not in GROUPS]
+    if unknown:
+        raise IdentifyError(f"free: unknown parameter group(s) {unknown}; choose from {list(GROUPS)}")
+    if not free:
+        raise IdentifyError(f"free: must name at least one parameter group of {list(GROUPS)}")
+    if samples.winch_angles.shape[1:] != (design.num_winches,) or samples.joint_angles.shape[1:] != (design.num_joints,):
+        raise IdentifyError(f"samples: winch_angles must be (K, {design.num_winches}) and joint_angles "
+                            f"(K, {design.num_joints}) for this design, got {samples.winch_angles.shape} and "
+                            f"{samples.joint_angles.shape}")
+    return Layout(design, tuple(g for g in GROUPS if g in free))
+
+
 def fit(samples: Samples, design: TendonDesign, free=DEFAULT_FREE, start_offsets=None, max_iter: int = 60,
         tol: float = 1e-12) -> Fit:
     """Least-squares identification of the build from ``samples`` (module docstring).
@@ -287,14 +319,7 @@ def fit(samples: Samples, design: TendonDesign, free=DEFAULT_FREE, start_offsets
         free: the groups to fit (of :data:`GROUPS`; default every group but the gauge R^A).
         start_offsets: (N,) starting camera offsets, rad (default 0).
     """
-    unknown = [g for g in free if g not in GROUPS]
-    if unknown:
-        raise IdentifyError(f"free: unknown parameter group(s) {unknown}; choose from {list(GROUPS)}")
-    if samples.winch_angles.shape[1:] != (design.num_winches,) or samples.joint_angles.shape[1:] != (design.num_joints,):
-        raise IdentifyError(f"samples: winch_angles must be (K, {design.num_winches}) and joint_angles "
-                            f"(K, {design.num_joints}) for this design, got {samples.winch_angles.shape} and "
-                            f"{samples.joint_angles.shape}")
-    layout = Layout(design, tuple(g for g in GROUPS if g in free))
+    layout = _checked_layout(samples, design, free)
     n_par = len(layout.entries())
     if len(samples.winch_angles) * design.num_joints <= n_par:
         raise IdentifyError(f"samples: {len(samples.winch_angles)} samples give fewer residuals than the "
@@ -315,12 +340,72 @@ def fit(samples: Samples, design: TendonDesign, free=DEFAULT_FREE, start_offsets
         st = max(after.tip_rms_m, 1e-7) if math.isfinite(after.tip_rms_m) else st
     r = _weighted_residual(layout, base, samples, sj, st)
     res, J = jacobian(r, x)
-    dof = max(len(res) - len(x), 1)
-    cov = float(res @ res) / dof * np.linalg.pinv(J.T @ J)
-    stderr = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    scale = _scales(layout)
+    rank, sv, vt = _scaled_svd(J, scale)
+    identified = _identified(vt, rank)
+    # the covariance on the seen directions only; the fit spends one degree of freedom per seen
+    # direction (rank), not per parameter, so s² divides by R − rank (the guard above: >= 1)
+    dof = len(res) - rank
+    seen = vt[:rank] * scale
+    cov = float(res @ res) / dof * (seen.T / sv[:rank] ** 2) @ seen
+    stderr = np.where(identified, np.sqrt(np.maximum(np.diag(cov), 0.0)), np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(stderr, stderr)
-    return Fit(layout, values, x, stderr, corr, total_it, float(res @ res), sj, st, before, after, converged)
+    return Fit(layout, values, x, stderr, corr, total_it, float(res @ res), sj, st, before, after, converged,
+               rank, identified)
+
+
+def _scales(layout: Layout) -> np.ndarray:
+    return np.array([SCALE[g] for g, _ in layout.entries()])
+
+
+def _scaled_svd(J: np.ndarray, scale: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+    """(rank, singular values, Vᵀ (P, P)) of J with its columns scaled by ``scale``."""
+    _, sv, vt = np.linalg.svd(J * scale, full_matrices=True)
+    sv = np.concatenate([sv, np.zeros(len(vt) - len(sv))])  # fewer residuals than columns: zeros
+    return int(np.sum(sv > RANK_TOLERANCE * sv[0])) if sv[0] > 0 else 0, sv, vt
+
+
+def _identified(vt: np.ndarray, rank: int) -> np.ndarray:
+    """(P,) bool: the parameter's weight in the null space (the rows of Vᵀ past the rank) is
+    at most :data:`NULL_WEIGHT`."""
+    return np.sqrt(np.sum(vt[rank:] ** 2, axis=0)) <= NULL_WEIGHT
+
+
+def gauge(layout: Layout) -> int:
+    """Null directions every data set has among the free parameters: one per winch when R^A
+    and R^F are both free (module docstring), else none."""
+    both = {"flexion_radii", "winch_radii"} <= set(layout.free)
+    return layout.design.num_winches if both else 0
+
+
+def refusals(samples: Samples, design: TendonDesign, free=DEFAULT_FREE, excitation_episodes: int = 0) -> list[str]:
+    """Why ``samples`` cannot identify the ``free`` groups of ``design``: one message per rule
+    broken, naming it and the numbers (empty: they can). Rules: at least
+    :data:`MIN_SAMPLES_PER_PARAMETER` settled samples per free parameter; at least one
+    excitation episode among them (``excitation_episodes``, counted by the caller, which knows
+    the episodes' kinds); the column-scaled Jacobian over the free parameters at the drawing
+    (camera noise scales) of rank at least their number minus :func:`gauge`."""
+    layout = _checked_layout(samples, design, free)
+    n_par, k = len(layout.entries()), len(samples.winch_angles)
+    out = []
+    if k < MIN_SAMPLES_PER_PARAMETER * n_par:
+        out.append(f"samples: {k} settled samples for {n_par} free parameters; the rule is at least "
+                   f"{MIN_SAMPLES_PER_PARAMETER} per free parameter ({MIN_SAMPLES_PER_PARAMETER * n_par})")
+    if excitation_episodes < 1:
+        out.append("episodes: no excitation episode among the samples; the rule is at least one (only an "
+                   "excitation run visits every tendon regime, from both sides)")
+    base = values_of(design, np.zeros(design.num_joints))
+    r = _weighted_residual(layout, base, samples, CAMERA_SIGMA_JOINT_RAD, CAMERA_SIGMA_TIP_M)
+    _, J = jacobian(r, _vector(layout, base))
+    rank, _, vt = _scaled_svd(J, _scales(layout))
+    need = n_par - gauge(layout)
+    if rank < need:
+        unseen = [layout.label(g, idx) for (g, idx), ok in zip(layout.entries(), _identified(vt, rank)) if not ok]
+        out.append(f"rank: the Jacobian over the {n_par} free parameters has rank {rank} at the drawing; the rule is "
+                   f"at least {need} (free parameters {n_par} minus the gauge {gauge(layout)}); not seen: "
+                   + ", ".join(unseen))
+    return out
 
 
 @dataclasses.dataclass
@@ -340,32 +425,36 @@ def identifiability(fit_: Fit, samples: Samples) -> Identifiability:
     entries = layout.entries()
     r = _weighted_residual(layout, fit_.values, samples, fit_.sigma_joint_rad, fit_.sigma_tip_m)
     _, J = jacobian(r, _vector(layout, fit_.values))
-    J = J * np.array([SCALE[g] for g, _ in entries])
-    _, s, vt = np.linalg.svd(J, full_matrices=False)
-    rank = int(np.sum(s > RANK_TOLERANCE * s[0]))
+    rank, s, vt = _scaled_svd(J, _scales(layout))
     null = []
     for v in vt[rank:]:
         null.append([(layout.label(g, idx), float(w)) for (g, idx), w in zip(entries, v) if abs(w) >= 0.2])
     return Identifiability([layout.label(g, idx) for g, idx in entries], s, rank, null)
 
 
+#: the bootstrap resamples whole episodes: consecutive samples of one episode share its errors
+#: (the camera's calibration, the path's hysteresis), so resampling single samples would
+#: report a spread that is too small
+MIN_BOOTSTRAP_EPISODES = 2
+
+
 def bootstrap(samples: Samples, design: TendonDesign, fit_: Fit, n: int = 20, seed: int = 0) -> np.ndarray:
-    """(P,) standard deviation of each free parameter over ``n`` refits on episodes resampled
-    with replacement (fewer than 2 episodes: resampled samples instead)."""
+    """(P,) standard deviation of each free parameter (m or rad) over ``n`` refits on episodes
+    resampled with replacement; NaN where the fit left the parameter unidentified.
+
+    Raises IdentifyError for fewer than :data:`MIN_BOOTSTRAP_EPISODES` episodes."""
     rng = np.random.default_rng(seed)
     units = np.unique(samples.episode)
-    by_sample = len(units) < 2
+    if len(units) < MIN_BOOTSTRAP_EPISODES:
+        raise IdentifyError(f"episode: the bootstrap resamples whole episodes and needs at least "
+                            f"{MIN_BOOTSTRAP_EPISODES}, got {len(units)}")
     estimates = []
     for _ in range(n):
-        if by_sample:
-            pick = rng.integers(0, len(samples.episode), len(samples.episode))
-            part = samples.subset(pick)
-        else:
-            chosen = rng.choice(units, size=len(units), replace=True)
-            part = Samples.concatenate([samples.subset(samples.episode == u) for u in chosen])
+        chosen = rng.choice(units, size=len(units), replace=True)
+        part = Samples.concatenate([samples.subset(samples.episode == u) for u in chosen])
         f = fit(part, design, free=fit_.layout.free, max_iter=20)
         estimates.append(f.x)
-    return np.std(np.array(estimates), axis=0, ddof=1)
+    return np.where(fit_.identified, np.std(np.array(estimates), axis=0, ddof=1), np.nan)
 
 
 #: two visits of a command are compared only where the measured winch angles agree this well

@@ -2,7 +2,8 @@
 
 Data come from the exact model of a known perturbed build (recovery must hit the truth) and
 from the emulated rig's physical chain with its hysteresis (the fit must degrade gracefully
-and say why). The CLI on a recorded bag is tested in tentacle_bringup's test_identify_run.py.
+and say why). The CLI on a recorded bag is tested in tentacle_bringup's test_identify_run.py,
+on bags it must refuse in test_identify_refuses.py.
 """
 from __future__ import annotations
 
@@ -12,8 +13,8 @@ import numpy as np
 import pytest
 from tentacle_model import TendonDesign, end_effector, solve
 from tentacle_policy.excitation import excitation_id, excitation_plan, saturation_angles
-from tentacle_policy.identify import (IdentifyError, Samples, bootstrap, fit, hysteresis_floor, identifiability,
-                                      values_of)
+from tentacle_policy.identify import (GROUPS, IdentifyError, Samples, bootstrap, fit, hysteresis_floor,
+                                      identifiability, refusals, values_of)
 from tentacle_policy.runtime import Episode, StepTiming
 
 REPO = Path(__file__).resolve().parents[3]
@@ -130,6 +131,28 @@ def test_the_winch_radius_gauge_is_reported_as_not_identifiable():
         labels = {lab for lab, _ in direction}
         assert f"R^A[{i + 1}]" in labels and {f"R^F[{i + 1},{j}]" for j in (1, 2, 3)} <= labels
     assert ident.singular_values[ident.rank - 1] > 1e6 * ident.singular_values[ident.rank]
+
+
+def test_with_the_gauge_free_its_parameters_are_unidentified_and_the_rank_rule_allows_for_it():
+    samples = _model_samples(_build(), episodes=1)
+    assert refusals(samples, DESIGN, GROUPS, excitation_episodes=1) == []  # rank 15 = 17 free − 2 gauge
+    result = fit(samples, DESIGN, free=GROUPS)
+    entries = result.layout.entries()
+    lost = {result.layout.label(g, i) for (g, i), ok in zip(entries, result.identified) if not ok}
+    assert result.rank == 15 and lost == {"R^A[1]", "R^A[2]"} | {f"R^F[{i},{j}]" for i in (1, 2) for j in (1, 2, 3)}
+    assert np.all(np.isnan(result.stderr[~result.identified]))  # never a ± 0 for what no data see
+    assert np.all(result.stderr[result.identified] > 0)
+    # the same data with winch 2 never moved: its row is not seen, and the rule says so
+    still = samples.subset(samples.winch_angles[:, 1] == 0)
+    (rank,) = [r for r in refusals(still, DESIGN, excitation_episodes=1) if r.startswith("rank:")]
+    assert rank.startswith("rank: the Jacobian over the 15 free parameters has rank ") and "R^F[2,1]" in rank, rank
+
+
+def test_the_bootstrap_resamples_episodes_and_refuses_a_single_one():
+    samples = _model_samples(_build(), episodes=1)
+    with pytest.raises(IdentifyError, match="episode: the bootstrap resamples whole episodes and needs at least 2, "
+                                            "got 1"):
+        bootstrap(samples, DESIGN, fit(samples, DESIGN, max_iter=5), n=3)
 
 
 def test_physical_chain_data_degrade_gracefully_and_the_hysteresis_floor_says_why():

@@ -11,7 +11,7 @@ import pytest
 
 from tentacle_interfaces import contract
 from tentacle_model.names import joint_names, winch_names
-from tentacle_model.paths import POLICY_FILE, POLICY_WEIGHTS_FILE
+from tentacle_model.paths import POLICY_FILE
 from tentacle_policy.artifact import PolicyArtifact, resolve_policy
 
 NS = "/tentacle"
@@ -251,46 +251,6 @@ def test_stale_input_holds_then_aborts_and_nan_never_reaches_a_motor(launch, gra
 
 
 # --- hostile requests, failing policies ----------------------------------------------------
-def _hostile_module(kind: str, num_winches: int):
-    """A TorchScript policy that passes the loader's probe (a zero observation) and then fails:
-    ``nan`` returns NaN, ``shape`` one action too many, ``raise`` raises (torch.jit.Error)."""
-    import torch
-
-    class Hostile(torch.nn.Module):
-        def __init__(self, code: int, m: int):
-            super().__init__()
-            self.code, self.m = code, m
-
-        def forward(self, obs: torch.Tensor) -> torch.Tensor:
-            out = torch.zeros(obs.shape[0], self.m, dtype=obs.dtype)
-            if bool((obs.abs().sum() == 0).item()):
-                return out
-            if self.code == 0:
-                return out / out  # 0 / 0: NaN
-            if self.code == 1:
-                return torch.zeros(obs.shape[0], self.m + 1, dtype=obs.dtype)
-            raise RuntimeError("hostile policy: this module raises on every real observation")
-
-    return torch.jit.script(Hostile({"nan": 0, "shape": 1, "raise": 2}[kind], num_winches))
-
-
-def hostile_artifact(tmp_path, kind: str, base: str = "e2_stage1_direct"):
-    src = resolve_policy(base)
-    out = tmp_path / f"hostile_{kind}"
-    out.mkdir()
-    meta = json.loads((src / POLICY_FILE).read_text())
-    meta["name"] = f"hostile_{kind}"
-    (out / POLICY_FILE).write_text(json.dumps(meta))
-    _hostile_module(kind, meta["action"]["size"]).save(str(out / POLICY_WEIGHTS_FILE))
-    return out
-
-
-def call(graph, client, request, what):
-    future = client.call_async(request)
-    graph.ros.wait_for(future.done, 10, what)
-    return future.result()
-
-
 def test_start_requests_beyond_the_bounds_goals_outside_the_region_and_ids(launch, graph):
     artifact = PolicyArtifact.load("e3_direct")
     centre, radius = artifact.goal_region
@@ -321,8 +281,9 @@ def test_start_requests_beyond_the_bounds_goals_outside_the_region_and_ids(launc
 
 
 @pytest.mark.parametrize("kind", ["nan", "shape", "raise"])
-def test_a_failing_policy_aborts_its_episode_with_the_reason_and_the_node_lives(launch, graph, ros, tmp_path, kind):
-    directory = hostile_artifact(tmp_path, kind)
+def test_a_failing_policy_aborts_its_episode_with_the_reason_and_the_node_lives(launch, graph, ros, failing_policy,
+                                                                                kind):
+    directory = failing_policy(kind)
     artifact = PolicyArtifact.load(directory)
     plant = Plant(ros, artifact.design)
     policy = start_policy(launch, str(directory), "step_period_s:=0.05", "max_input_age_s:=0.3",
