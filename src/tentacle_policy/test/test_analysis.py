@@ -314,6 +314,28 @@ def test_table1_statistics_csv_columns_and_incomplete_episodes(design, tmp_path)
     assert result["report"] == out / "report.md"
 
 
+def test_empty_tables_are_left_out_consistently_and_a_foreign_design_is_warned_of(design, tmp_path, capsys):
+    eps = standard_episodes(design, seed=3)
+    write_bag(tmp_path / "nan.mcap", design, eps, joint_offset=(math.nan, 0.0, 0.0))  # the camera lost a joint
+    result = analyze_bags([tmp_path / "nan.mcap"], tmp_path / "out")
+    assert result["table2"] == [] and result["table1"]  # no joint sample: no Table II row, not a row of n = 0
+    text = format_tables(result)
+    table2 = text.split("Table II", 1)[1]
+    assert "no rows: no complete episode" in table2 and "0.000" not in table2, text
+    assert any("joint_states message(s) skipped" in n for n in result["notes"]), result["notes"]
+    report = (tmp_path / "out" / "report.md").read_text().split("## Table II", 1)[1].split("## Episodes")[0]
+    assert "no rows: no complete episode" in report and "| ppo |" not in report
+
+    other = TendonDesign.from_yaml(REPO / "config" / "designs" / "e2_stage1_direct.yaml")
+    write_bag(tmp_path / "ok.mcap", design, eps)
+    assert main([str(tmp_path / "ok.mcap"), "--out", str(tmp_path / "o2"), "--design",
+                 str(REPO / "config" / "designs" / "e2_stage1_direct.yaml")]) == 0
+    out = capsys.readouterr().out
+    assert f"WARNING: --design has digest {other.digest()[:12]}, the bag recorded {design.digest()[:12]}" in out, out
+    assert main([str(tmp_path / "ok.mcap"), "--out", str(tmp_path / "o3"), "--design", str(PAPER)]) == 0
+    assert "WARNING" not in capsys.readouterr().out  # the bag's own design: nothing to warn of
+
+
 def test_design_from_the_topic_in_another_namespace_or_from_the_command_line(design, tmp_path, capsys):
     eps = standard_episodes(design, seed=3)[:2]
     write_bag(tmp_path / "topic.mcap", design, eps, metadata=False, design_topic=True, namespace="/rig7")
