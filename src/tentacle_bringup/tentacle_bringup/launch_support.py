@@ -4,7 +4,8 @@ For a full ROS 2 install (launch and launch_ros are not published as wheels; in 
 wheel-only set-up use the runner, ``ros2 run tentacle_bringup bringup GRAPH``). The same
 ``graphs.GRAPHS`` entry gives the nodes, their order, remappings and parameters: each node
 gets the graph's installed parameter file plus its run parameters (e.g. the emulator's link
-in a temporary directory made here), resolved as the runner resolves them. Ordering: a node
+in a temporary directory made here, removed once the launch process is gone), resolved as the
+runner resolves them. Ordering: a node
 whose predecessor has a readiness log line starts when that line appears (the driver only
 once the emulator's pty link exists), otherwise when the predecessor's process has started.
 A node that exits shuts the whole launch down, as the runner stops the graph.
@@ -15,6 +16,9 @@ import re
 import tempfile
 
 from .graphs import RunValue, load_graph
+from .runner import remove_when_gone
+
+_REAPERS = []  # held for the life of the launch process: its reaper removes the run directory after it
 
 
 class StartOnMatch:
@@ -44,6 +48,7 @@ def node_actions(graph_name: str, run_dir: str | None = None) -> list:
     needs_dir = any(isinstance(v, RunValue) for n in graph.nodes for v in n.spec.run_params.values())
     if run_dir is None and needs_dir:
         run_dir = tempfile.mkdtemp(prefix=f"tentacle_bringup_{graph.name}_")
+        _REAPERS.append(remove_when_gone(run_dir))
     resolved = graph.resolve(run_dir or "")
     actions = []
     for gnode in graph.nodes:
