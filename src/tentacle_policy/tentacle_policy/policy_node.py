@@ -30,7 +30,8 @@ Parameters (validated at start; a bad one exits 1 naming it). Units SI (m, rad, 
   else the policy's own goal.
 * ``step_period_s`` (>= 0): fixed step length; 0 (default) = the settle rule, with
   ``settle_time_s`` (0.15), ``settle_winch_tolerance_rad`` (0.02),
-  ``settle_still_tolerance_rad`` (0.004), ``settle_timeout_s`` (3.0): see runtime.StepTiming.
+  ``settle_still_tolerance_rad`` (0.004), ``settle_timeout_s`` (3.0), ``homing_timeout_s``
+  (10.0): see runtime.StepTiming.
 * ``max_input_age_s`` (> 0, default 0.5): older measurements (by header stamp) hold the
   episode; ``stale_timeout_s`` (> 0, default 2.0): held that long, it is aborted.
 * ``episode_timeout_s`` (> 0, default 120): wall time of the control steps of one episode.
@@ -121,7 +122,9 @@ class PolicyNode(Node):
             still_tolerance_rad=declare(self, "settle_still_tolerance_rad", StepTiming.still_tolerance_rad, (
                 "settle rule: joints moving less than this over settle_time_s"), unit="rad", positive=True),
             settle_timeout_s=declare(self, "settle_timeout_s", StepTiming.settle_timeout_s, (
-                "settle rule: the longest a step waits for the chain to settle"), unit="s", positive=True))
+                "settle rule: the longest a step waits for the chain to settle"), unit="s", positive=True),
+            homing_timeout_s=declare(self, "homing_timeout_s", StepTiming.homing_timeout_s, (
+                "settle rule: the longest the return to the start state may take"), unit="s", positive=True))
         self.max_input_age_s = declare(self, "max_input_age_s", 0.5, "oldest input a step uses", unit="s",
                                        positive=True)
         self.stale_timeout_s = declare(self, "stale_timeout_s", 2.0, "inputs this old abort the episode", unit="s",

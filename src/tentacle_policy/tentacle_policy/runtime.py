@@ -11,7 +11,8 @@ the winches have arrived and the chain has settled:
 - the settle rule (``step_period_s`` = 0, the rig's default): a step ends once, for
   ``settle_time_s``, every winch has been within ``winch_tolerance_rad`` of its command or
   still (a stalled winch never arrives), and every joint still (spread ≤
-  ``still_tolerance_rad``), or after ``settle_timeout_s`` (counted).
+  ``still_tolerance_rad``), or after ``settle_timeout_s`` (counted); the return to the start
+  state may take ``homing_timeout_s``, then the episode is aborted.
 
 Closed loop, each step's command comes from the latest measured states; open loop, it is
 the next command of the policy's rollout on its own model (the paper's open loop: feedback
@@ -60,6 +61,9 @@ class StepTiming:
     winch_tolerance_rad: float = 0.02  # XM430 resolution 0.0015 rad; profile-following error
     still_tolerance_rad: float = 0.004  # above the camera's joint noise (p95 0.002 rad)
     settle_timeout_s: float = 3.0  # a 0.5 rad step at 3 rad/s takes ~0.3 s: 10× margin
+    # the return to the start state may cross the winches' whole range: 4π rad at the rig's
+    # 3 rad/s profile velocity is 4.2 s, before the chain settles; with margin for a busy host
+    homing_timeout_s: float = 10.0
 
     def check(self) -> None:
         for f in dataclasses.fields(self):
@@ -96,15 +100,15 @@ class Settle:
         start = max(self.since, now - self.timing.settle_time_s)
         return np.array([v for t, v in q if t >= start])
 
-    def ended(self, now: float) -> tuple[bool, bool]:
-        """(the step has ended, it ended by timeout)."""
+    def ended(self, now: float, timeout: float | None = None) -> tuple[bool, bool]:
+        """(the step has ended, it ended by timeout); ``timeout`` s replaces settle_timeout_s."""
         t = self.timing
         elapsed = now - self.since
         if t.step_period_s > 0:
             # Up to 2 ms (a quarter period at most) of slack: the node's timer ticks at the step
             # period, and a tick that comes a little early must not push the step to the next one.
             return elapsed >= t.step_period_s - min(0.25 * t.step_period_s, TIMER_JITTER_S), False
-        if elapsed >= t.settle_timeout_s:
+        if elapsed >= (t.settle_timeout_s if timeout is None else timeout):
             return True, True
         if elapsed < t.settle_time_s:
             return False, False
@@ -219,12 +223,13 @@ class Episode:
                                                      f"{', '.join(stale)}")
             return Output()  # hold: no new command on stale data
         self.stale_since = None
-        ended, by_timeout = self.settle.ended(now)
+        homing = self.step == -1
+        ended, by_timeout = self.settle.ended(now, self.settle.timing.homing_timeout_s if homing else None)
         if not ended:
             return Output()
-        if self.step == -1 and by_timeout:
-            return self._finish(ABORTED, inputs, f"the start state was not reached within settle_timeout_s "
-                                                 f"({self.settle.timing.settle_timeout_s:g} s)")
+        if homing and by_timeout:
+            return self._finish(ABORTED, inputs, f"the start state was not reached within homing_timeout_s "
+                                                 f"({self.settle.timing.homing_timeout_s:g} s)")
         self.settle_timeouts += int(by_timeout)
         out = Output()
         if self.step == -1:
