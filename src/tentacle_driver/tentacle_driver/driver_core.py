@@ -7,9 +7,13 @@ between cycles, so only one thread ever touches the bus.
 Each cycle: one SYNC_WRITE of every goal position, then one FAST_SYNC_READ (or
 SYNC_READ) of a 14-byte indirect block per servo: Hardware Error Status, Present
 Current, Velocity, Position, Input Voltage, Temperature. A failed group read is followed
-by one READ per servo to find who did not answer; after ``offline_after_failures``
-misses in a row a servo is offline and is pinged every ``reconnect_period_s``; when it
-answers again it is set up again and its turn count is recovered.
+by up to :data:`READ_RETRIES` READs of each servo it did not bring: a single lost status
+packet costs nothing but the retry. A servo that nothing of a cycle brought an answer from
+misses that cycle; after ``offline_after_failures`` such cycles in a row it is offline and is
+pinged every ``reconnect_period_s``; when it answers again it is set up again and its turn
+count is recovered. Every transaction of the set-up is retried the same way (up to
+:data:`SETUP_ATTEMPTS` tries when its status packet is lost or corrupted). The reply timeout
+follows the measured round trips, at least the configured figure (:mod:`.transport`).
 
 A lost port (U2D2 unplugged, hub reset, the emulator's pty gone) is closed and reopened
 by its path every :data:`PORT_RETRY_S` with a new port handler; each servo is then set
@@ -28,7 +32,7 @@ import time
 from concurrent.futures import Future
 
 import numpy as np
-from dynamixel_sdk import (COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PacketHandler, PortHandler)
+from dynamixel_sdk import COMM_RX_CORRUPT, COMM_RX_TIMEOUT, COMM_SUCCESS, GroupSyncRead, GroupSyncWrite
 
 from tentacle_model.commands import CommandError, clamp_to_limits, parse_winch_command
 from tentacle_model.names import winch_names
@@ -36,6 +40,7 @@ from tentacle_model.names import winch_names
 from . import control_table as ct
 from . import safety
 from .config import DriverConfig
+from .transport import BusPort, RoundTrips, TimedPacketHandler, reply_floor_ms
 
 # The block each cycle reads, through Indirect Address 1.. (one group read for all of it).
 BLOCK_ITEMS = ("Hardware Error Status", "Present Current", "Present Velocity", "Present Position",
@@ -45,7 +50,9 @@ BLOCK_LENGTH = sum(ct.BY_NAME[n].size for n in BLOCK_ITEMS)
 
 OK, WARN, ERROR = 0, 1, 2
 REBOOT_WAIT_S = 0.2  # s before the first ping after REBOOT
-SETUP_ATTEMPTS = 3
+SETUP_ATTEMPTS = 3  # tries of a servo's set-up, and of each of its transactions whose reply was lost
+READ_RETRIES = 2    # READs of a servo after a group read that did not bring it, in the same cycle
+LOST_REPLY = (COMM_RX_TIMEOUT, COMM_RX_CORRUPT)  # no (valid) status packet: worth another try
 STALE_REPLY_WAIT_S = 0.05  # s before a second ping when the first named another model
 PORT_RETRY_S = 0.25  # s between attempts to reopen a lost port (at most reconnect_period_s)
 REOPEN_FAST_RETRY_S = 2.0  # for this long after reopening, silent servos are pinged every PORT_RETRY_S
@@ -62,22 +69,6 @@ class DriverError(RuntimeError):
     """The driver cannot run (port, wrong servo model...); the message says why."""
 
 
-class BusPort(PortHandler):
-    """The SDK's port with the U2D2 latency timer the reply timeouts assume made configurable.
-
-    The SDK waits ``bytes x byte time + 2 x LATENCY_TIMER + 2`` ms for a reply with a
-    module constant of 16 ms; a U2D2 set to a lower latency can use a shorter wait.
-    """
-
-    def __init__(self, port_name: str, latency_timer_ms: float):
-        super().__init__(port_name)
-        self.latency_timer_ms = latency_timer_ms
-
-    def setPacketTimeout(self, packet_length):  # noqa: N802 (SDK API)
-        self.packet_start_time = self.getCurrentTime()
-        self.packet_timeout = self.tx_time_per_byte * packet_length + self.latency_timer_ms * 2.0 + 2.0
-
-
 @dataclasses.dataclass
 class ServoState:
     """What the driver knows of one winch servo (mutated by the loop thread only)."""
@@ -91,8 +82,11 @@ class ServoState:
     turn_offset: int = 0           # added to raw Present Position (ticks)
     ticks: float | None = None     # continuous position, last good read
     hardware_error: int = 0
-    failures: int = 0              # unanswered reads in a row
-    comm_errors: int = 0           # all unanswered reads
+    failures: int = 0              # cycles in a row in which no read of it was answered
+    comm_errors: int = 0           # all such cycles
+    reads: int = 0                 # status reads of it in the cycles (group reads, their retries)
+    missed_reads: int = 0          # ...that brought no valid status packet from it
+    retries_recovered: int = 0     # retries that read it after a missed read, in the same cycle
     last_attempt: float = -1e9
     problem: str = "not set up yet"
     current_a: float = 0.0
@@ -153,7 +147,8 @@ class DriverCore:
         self._port_link = None         # the path's symlink identity then (None: not a link)
         self._port_device = None       # the device node's identity then (dev, inode, ctime)
         self._port_is_pty = False
-        self.packet = PacketHandler(2.0)
+        self.round_trips = RoundTrips(reply_floor_ms(config.usb_latency_timer_ms))
+        self.packet = TimedPacketHandler(self.round_trips)
         self.use_fast_read = False
         self._command = None           # (angles (M,), received at)
         self._command_lock = threading.Lock()
@@ -242,6 +237,7 @@ class DriverCore:
                         break
         except PORT_ERRORS as exc:  # gone already: the cycle reopens it
             self._port_lost(exc, self.clock())
+        self._tune_reply_wait()
         self._choose_read()
 
     def _open_port(self):
@@ -251,7 +247,7 @@ class DriverCore:
         transaction and clears that only when the transaction ends normally, so one that
         an error interrupted would leave every later packet refused with COMM_PORT_BUSY.
         """
-        port = BusPort(self.config.port, self.config.usb_latency_timer_ms)
+        port = BusPort(self.config.port, self.round_trips.wait_ms)
         try:
             opened = port.setBaudRate(self.config.baudrate)
         except (*PORT_ERRORS, ValueError) as exc:  # pyserial: SerialException (an OSError), ValueError
@@ -310,47 +306,66 @@ class DriverCore:
             raise _ServoFault(f"{what}: {self.packet.getRxPacketError(error & 0x7F)}")
         return result[0] if len(result) == 3 else None
 
+    def _retry(self, op, *args):
+        """``op(port, *args)``, an SDK transaction, tried again while its status packet is lost
+        (at most :data:`SETUP_ATTEMPTS` tries); returns its last result. Only for transactions
+        that may run twice: reads, and writes of a value (writing it again changes nothing)."""
+        for _ in range(SETUP_ATTEMPTS):
+            result = op(self.port, *args)
+            if result[-2] not in LOST_REPLY:
+                break
+        return result
+
+    def _ask(self, s: ServoState, what: str, op, *args):
+        """:meth:`_retry`, then :meth:`_check`: the value read, or raises :class:`_ServoFault`."""
+        return self._check(s, what, self._retry(op, *args))
+
     def _write_if_different(self, s: ServoState, name: str, value: int):
         """EEPROM items are written only when they differ (their write cycles are finite)."""
         it = ct.BY_NAME[name]
         read = {1: self.packet.read1ByteTxRx, 2: self.packet.read2ByteTxRx, 4: self.packet.read4ByteTxRx}[it.size]
-        current = self._check(s, f"read {name}", read(self.port, s.servo_id, it.address))
-        if current != (value & ((1 << (8 * it.size)) - 1)):
-            write = {1: self.packet.write1ByteTxRx, 2: self.packet.write2ByteTxRx,
-                     4: self.packet.write4ByteTxRx}[it.size]
-            self._check(s, f"write {name} = {value}", write(self.port, s.servo_id, it.address, value))
+        write = {1: self.packet.write1ByteTxRx, 2: self.packet.write2ByteTxRx, 4: self.packet.write4ByteTxRx}[it.size]
+        for _ in range(SETUP_ATTEMPTS):
+            if self._ask(s, f"read {name}", read, s.servo_id, it.address) == value & ((1 << (8 * it.size)) - 1):
+                return
+            result = write(self.port, s.servo_id, it.address, value)
+            if result[-2] not in LOST_REPLY:
+                self._check(s, f"write {name} = {value}", result)
+                return
+            # its status packet was lost, not necessarily the write: read it again before
+            # spending another write cycle of the EEPROM
+        self._check(s, f"write {name} = {value}", result)
 
     def _set_up(self, s: ServoState, now: float, torque: bool = True) -> bool:
         """Ping, check the model, configure with torque off, then (``torque``) hold and enable torque."""
         s.last_attempt = now
         cfg = self.config
         try:
-            model = self._check(s, "ping", self.packet.ping(self.port, s.servo_id))
+            model = self._ask(s, "ping", self.packet.ping, s.servo_id)
             if model != self.spec.model_number:
                 # a reply that came after its timeout is read as the next packet's (a ping after a
                 # failed attempt): let it arrive -- the SDK flushes the input before each packet --
                 # and ask again before calling the servo another model
                 time.sleep(STALE_REPLY_WAIT_S)
-                model = self._check(s, "ping", self.packet.ping(self.port, s.servo_id))
+                model = self._ask(s, "ping", self.packet.ping, s.servo_id)
             if model != self.spec.model_number:
                 raise DriverError(f"servo ID {s.servo_id}: model number {model}, but the config says "
                                   f"{cfg.model} ({self.spec.model_number})")
-            s.firmware = self._check(s, "read firmware", self.packet.read1ByteTxRx(self.port, s.servo_id, 6))
-            s.hardware_error = self._check(s, "read hardware error",
-                                           self.packet.read1ByteTxRx(self.port, s.servo_id, 70))
-            self._check(s, "torque off", self.packet.write1ByteTxRx(self.port, s.servo_id, 64, 0))
+            s.firmware = self._ask(s, "read firmware", self.packet.read1ByteTxRx, s.servo_id, 6)
+            s.hardware_error = self._ask(s, "read hardware error", self.packet.read1ByteTxRx, s.servo_id, 70)
+            self._ask(s, "torque off", self.packet.write1ByteTxRx, s.servo_id, 64, 0)
             self._write_if_different(s, "Operating Mode", ct.EXTENDED_POSITION_MODE)
             self._write_if_different(s, "Drive Mode", 0)  # velocity-based profile; direction is ours
             self._write_if_different(s, "Return Delay Time", cfg.return_delay_time_us // 2)
             self._write_if_different(s, "Current Limit", round(cfg.current_limit / self.spec.current_unit_a))
-            self._check(s, "profile velocity", self.packet.write4ByteTxRx(
-                self.port, s.servo_id, 112, max(1, round(ct.rad_s_to_velocity_units(cfg.profile_velocity)))))
-            self._check(s, "profile acceleration", self.packet.write4ByteTxRx(
-                self.port, s.servo_id, 108, max(1, round(ct.rad_s2_to_acceleration_units(cfg.profile_acceleration)))))
+            self._ask(s, "profile velocity", self.packet.write4ByteTxRx, s.servo_id, 112,
+                      max(1, round(ct.rad_s_to_velocity_units(cfg.profile_velocity))))
+            self._ask(s, "profile acceleration", self.packet.write4ByteTxRx, s.servo_id, 108,
+                      max(1, round(ct.rad_s2_to_acceleration_units(cfg.profile_acceleration))))
             indirect = b"".join(a.to_bytes(2, "little") for a in _block_byte_addresses())
-            self._check(s, "indirect addresses", self.packet.writeTxRx(
-                self.port, s.servo_id, ct.indirect_address_item(1).address, len(indirect), list(indirect)))
-            block = self._read_block(s)
+            self._ask(s, "indirect addresses", self.packet.writeTxRx, s.servo_id,
+                      ct.indirect_address_item(1).address, len(indirect), list(indirect))
+            block = next((b for b in (self._read_block(s) for _ in range(SETUP_ATTEMPTS)) if b is not None), None)
             if block is None:
                 raise _ServoFault("read state: no answer")
             raw = block["Present Position"]
@@ -378,8 +393,8 @@ class DriverCore:
         """Goal = where it is (clamped into the limits by :meth:`_goal_raw`), then torque on;
         raises :class:`_ServoFault`."""
         goal = self._goal_raw(s, k, s.position)
-        self._check(s, "goal position", self.packet.write4ByteTxRx(self.port, s.servo_id, 116, goal & 0xFFFFFFFF))
-        self._check(s, "torque on", self.packet.write1ByteTxRx(self.port, s.servo_id, 64, 1))
+        self._ask(s, "goal position", self.packet.write4ByteTxRx, s.servo_id, 116, goal & 0xFFFFFFFF)
+        self._ask(s, "torque on", self.packet.write1ByteTxRx, s.servo_id, 64, 1)
         s.online = True
         s.failures = 0
         s.problem = ""
@@ -489,11 +504,18 @@ class DriverCore:
                 self._reconnect(now)
         except PORT_ERRORS as exc:  # the U2D2 (or the emulator's pty) went away
             self._port_lost(exc, now)
+        self._tune_reply_wait()
         readings = []
         for s in self.servos:
             if s.fresh:
                 readings.append(WinchReading(s.name, s.position, s.velocity, s.effort, s.current_a))
         return readings
+
+    def _tune_reply_wait(self):
+        """The reply timeout from the measured round trips (:mod:`.transport`)."""
+        wait = self.round_trips.update()
+        if self.port is not None:
+            self.port.reply_wait_ms = wait
 
     def _read_all(self, now: float):
         online = [s for s in self.servos if s.online]
@@ -504,6 +526,7 @@ class DriverCore:
         group = GroupSyncRead(self.port, self.packet, BLOCK_ADDRESS, BLOCK_LENGTH)
         for s in online:
             group.addParam(s.servo_id)
+        start = time.monotonic()
         try:
             result = group.fastSyncRead() if self.use_fast_read else group.txRxPacket()
         except IndexError:
@@ -511,23 +534,39 @@ class DriverCore:
             # that came after its timeout) is taken for the fast read's answer
             result = None
         if result == COMM_SUCCESS:
-            for s in online:
-                self._apply_block(s, _decode_block(group.data_dict[s.servo_id]))
-            return
-        for s in online:  # who did not answer?
-            block = self._read_block(s)
-            if block is not None:
-                self._apply_block(s, block)
+            self.round_trips.add(time.monotonic() - start)
+        for s in online:
+            s.reads += 1
+            data = group.data_dict.get(s.servo_id)
+            # a plain sync read's status packets come one per servo, in turn: those before a
+            # missing one are good; a fast read's single packet is whole or nothing
+            if result == COMM_SUCCESS or (not self.use_fast_read and data is not None and len(data) == BLOCK_LENGTH):
+                self._apply_block(s, _decode_block(data))
                 continue
-            s.failures += 1
-            s.comm_errors += 1
-            if s.failures >= self.config.offline_after_failures:
-                s.online = False
-                s.lost_at = self.wall_clock()
-                s.problem = f"not answering ({s.failures} reads in a row) since {_stamp(s.lost_at)}"
-                s.last_attempt = now
-                self.log("error", f"{s.name} (ID {s.servo_id}): {s.problem}; the other servos carry on")
-                self._choose_read()
+            s.missed_reads += 1
+            for _ in range(READ_RETRIES):  # at once: one lost status packet must not count
+                s.reads += 1
+                block = self._read_block(s)
+                if block is not None:
+                    s.retries_recovered += 1
+                    self._apply_block(s, block)
+                    break
+                s.missed_reads += 1
+            else:
+                self._missed_cycle(s, now)
+
+    def _missed_cycle(self, s: ServoState, now: float):
+        """No read of this cycle brought ``s``: one more toward offline."""
+        s.failures += 1
+        s.comm_errors += 1
+        if s.failures >= self.config.offline_after_failures:
+            s.online = False
+            s.lost_at = self.wall_clock()
+            s.problem = (f"not answering ({s.failures} cycles in a row, each read tried "
+                         f"{1 + READ_RETRIES} times) since {_stamp(s.lost_at)}")
+            s.last_attempt = now
+            self.log("error", f"{s.name} (ID {s.servo_id}): {s.problem}; the other servos carry on")
+            self._choose_read()
 
     def _read_block(self, s: ServoState):
         data, comm, error = self.packet.readTxRx(self.port, s.servo_id, BLOCK_ADDRESS, BLOCK_LENGTH)
@@ -696,14 +735,15 @@ class DriverCore:
             for k, s in enumerate(self.servos):
                 if not s.online or self.port_problem:
                     continue
+                # each write tried until a status packet says it arrived: the last word to the servos
                 if self.config.on_shutdown == "disable":
-                    self.packet.write1ByteTxRx(self.port, s.servo_id, 64, 0)
+                    self._retry(self.packet.write1ByteTxRx, s.servo_id, 64, 0)
                 elif s.ticks is not None and not s.hardware_error:
                     block = self._read_block(s)  # where it is now, not a cycle ago
                     if block is not None:
                         s.ticks = block["Present Position"] + s.turn_offset
                     goal = self._goal_raw(s, k, s.position)
-                    self.packet.write4ByteTxRx(self.port, s.servo_id, 116, goal & 0xFFFFFFFF)
+                    self._retry(self.packet.write4ByteTxRx, s.servo_id, 116, goal & 0xFFFFFFFF)
         except PORT_ERRORS as exc:  # gone: nothing more can be told to the servos
             self.log("warn", f"shutdown: port error: {_error_text(exc)}")
 
@@ -712,6 +752,8 @@ class DriverCore:
     def diagnostics(self, now: float | None = None) -> list[dict]:
         """One status per servo: level (OK/WARN/ERROR), message, values (strings)."""
         now = self.clock() if now is None else now
+        stats = self.round_trips.stats
+        rtt = ("unknown", "unknown") if stats is None else tuple(f"{v:.2f}" for v in stats)
         out = []
         for s in self.servos:
             back = s.back_at if s.back_at is not None and (s.lost_at is None or s.back_at >= s.lost_at) else None
@@ -729,7 +771,7 @@ class DriverCore:
             elif self.watchdog_active:
                 level, message = WARN, "watchdog: no commands, holding position"
             elif s.failures:
-                level, message = WARN, f"{s.failures} unanswered read(s)"
+                level, message = WARN, f"{s.failures} unanswered cycle(s) in a row"
             values = {
                 "servo_id": str(s.servo_id), "online": str(s.online),
                 "hardware_error_status": f"0x{s.hardware_error:02X}",
@@ -738,6 +780,13 @@ class DriverCore:
                 "position_rad": f"{s.position:.4f}" if s.ticks is not None else "unknown",
                 "input_voltage_v": f"{s.voltage:.1f}", "temperature_c": str(s.temperature),
                 "comm_errors": str(s.comm_errors), "firmware": str(s.firmware),
+                # the cycle's status reads of this servo: attempted, without a valid status
+                # packet, and misses a retry of the same cycle made good
+                "reads": str(s.reads), "missed_reads": str(s.missed_reads),
+                "retries_recovered": str(s.retries_recovered),
+                # the bus: transaction round trips (p50, p99) and the reply wait they give
+                "rtt_p50_ms": rtt[0], "rtt_p99_ms": rtt[1],
+                "reply_timeout_ms": f"{self.round_trips.wait_ms:.1f}",
                 "fast_sync_read": str(self.use_fast_read),
                 # what happened and when (UTC): the port's last loss and reopening, this
                 # servo's last loss (port or not answering) and return (set up again)

@@ -37,7 +37,9 @@ another model) goes to error processing: loop stopped, servos left per ``on_shut
 the port still works, port closed, an error logged and shown on ``/diagnostics`` (status
 ``driver_node: lifecycle``, ERROR, until a configure succeeds), then unconfigured, so a
 later configure can recover. While active, a lost port or a silent servo is recovered in
-place by the control loop (README: bus lost and back): that is not a transition.
+place by the control loop (README: bus lost and back): that is not a transition. A
+transition the current state lacks (activate while unconfigured, cleanup while active, a
+second shutdown) is answered ``success: false`` with a warning naming it, and changes nothing.
 
 Publishers are plain ones, not lifecycle publishers: ``winch_states`` is published only by
 the control loop, which runs only while active; ``/diagnostics`` must go out in every state
@@ -59,6 +61,7 @@ from pathlib import Path
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -74,12 +77,15 @@ from tentacle_ros.convert import design_to_msg
 from . import config as driver_config
 from .driver_core import ControlLoop, DriverCore, DriverError
 
+_TRANSITIONS = {1: "configure", 2: "cleanup", 3: "activate", 4: "deactivate", 5: "shutdown", 6: "shutdown",
+                7: "shutdown"}  # lifecycle_msgs/msg/Transition ids a client may request
 _LEVELS = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}
 
 
 class DriverNode(LifecycleNode):
     def __init__(self):
         super().__init__("driver_node")
+        self._answer_every_change_state()
         self.config_path = driver_config.resolve(declare(self, "config", driver_config.DEFAULT_CONFIG, (
             "driver YAML: port, baud rate, servo IDs, zero offsets, safety; relative: working "
             "directory, then the tentacle_driver share; its homing file's zero offsets apply on top")))
@@ -132,6 +138,39 @@ class DriverNode(LifecycleNode):
                 raise DriverError(self._error)  # a driver that cannot start exits 1, saying why
 
     # -- lifecycle ---------------------------------------------------------------------------
+    def _answer_every_change_state(self):
+        """A transition the current state lacks is answered ``success: false``, with a warning.
+
+        rclpy's own handler raises RCLError out of the executor for it (activate while
+        unconfigured, cleanup while active, a second shutdown): the node would die unanswered,
+        and with ``on_shutdown: hold`` leave its servos torqued with no driver.
+        """
+        service = self._service_change_state
+        handle = service.callback
+
+        def on_change_state(request, response):
+            machine = self._state_machine
+            _, state = machine.current_state
+            available = {tid: label for tid, label, *_ in machine.available_transitions}
+            wanted = request.transition
+            # rclpy looks a transition up by its label when one is given, else by its id
+            known = wanted.label in available.values() if wanted.label else wanted.id in available
+            what = repr(wanted.label) if wanted.label else f"{_TRANSITIONS.get(wanted.id, 'unknown')} ({wanted.id})"
+            if known:
+                try:
+                    return handle(request, response)
+                except _rclpy.RCLError as exc:
+                    why = f"rclpy: {exc}"
+            else:
+                why = f"not available in state {state}"
+            response.success = False
+            self.get_logger().warning(
+                f"change_state: {what} refused: {why}; available: "
+                + (", ".join(f"{label} ({tid})" for tid, label in sorted(available.items())) or "none"))
+            return response
+
+        service.callback = on_change_state
+
     def on_configure(self, state) -> TransitionCallbackReturn:
         return self._transition("configure", self._configure)
 

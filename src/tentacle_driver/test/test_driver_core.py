@@ -32,6 +32,34 @@ def rig(rig_core):
         emu.close()
 
 
+class LossyBus(BusEmulator):
+    """An emulator that loses the status packets ``lose(packet)`` picks: the servo executes the
+    instruction, its reply never reaches the host ("There is no status packet!"), as noise on
+    the bus does. ``lose`` runs on the bus thread."""
+
+    lose = None
+
+    def _execute(self, pk, host_baud, now):
+        replies = super()._execute(pk, host_baud, now)
+        if replies and self.lose is not None and self.lose(pk):
+            self.stats["lost"] += 1
+            return []
+        return replies
+
+
+def cycles(core, n, period=0.002):
+    """``n`` control cycles; returns each one's readings."""
+    every = []
+    for _ in range(n):
+        every.append(core.cycle())
+        time.sleep(period)
+    return every
+
+
+def counters(core, key):
+    return [int(d["values"][key]) for d in core.diagnostics()]
+
+
 def run(core, seconds, period=0.005):
     end = time.monotonic() + seconds
     readings = []
@@ -201,11 +229,16 @@ def test_corrupted_and_late_replies(rig):
         time.sleep(0.002)
     emu.command("corrupt 0")
     assert emu.stats["corrupted"] >= 20, f"only {emu.stats['corrupted']} replies corrupted in 20 s"
-    emu.command("late 2 0.001")  # within the SDK's timeout: no harm
+    emu.command("late 2 0.001")  # within the reply timeout: no harm
     assert [r.name for r in run(core, 0.1)] == NAMES
-    emu.command("late 2 0.05")   # beyond 2 x latency timer + 2 ms: it counts as not answering
-    run(core, 0.5)
-    assert not core.servos[1].online and core.servos[0].online
+    # beyond the longest reply timeout (REPLY_WAIT_MAX_MS, 50 ms, whatever the round trips
+    # measured so far): each group read waits for ID 2 and misses. (Its retries may take up
+    # the late reply of the try before: a reply that comes is an answer.)
+    emu.command("late 2 0.08")
+    before = counters(core, "missed_reads")
+    cycles(core, 5)
+    assert counters(core, "missed_reads")[1] - before[1] >= 5
+    assert float(core.diagnostics()[1]["values"]["reply_timeout_ms"]) <= 50.0
 
 
 def test_shutdown_policies(rig):
@@ -246,3 +279,81 @@ def test_at_57600_baud(rig):
     core.set_command(NAMES, [0.1, 0.1])
     readings = run(core, 0.4, period=0.0)
     assert [r.position for r in readings] == pytest.approx([0.1, 0.1], abs=2e-3)
+
+
+def test_set_up_retries_each_transaction_whose_status_packet_is_lost(rig):
+    emu = LossyBus((1, 2), positions={1: 1000, 2: 6000})
+    count = [0]
+
+    def every_second(_packet):  # of the first 200 status packets
+        count[0] += 1
+        return count[0] <= 200 and count[0] % 2 == 0
+    emu.lose = every_second
+    core, emu = rig(emulator=emu)
+    core.configure()  # (raises when no servo could be set up)
+    assert all(s.online for s in core.servos), [s.problem for s in core.servos]
+    assert emu.stats["lost"] >= 20  # every transaction of the set-up had its reply lost once
+    cfg = core.config
+    for i in (1, 2):
+        s = emu.servo(i)
+        assert s.get("Operating Mode") == ct.EXTENDED_POSITION_MODE and not s.torque_on
+        assert s.get("Return Delay Time") == cfg.return_delay_time_us // 2
+        assert s.get("Profile Acceleration") == round(ct.rad_s2_to_acceleration_units(cfg.profile_acceleration))
+        assert s.get("Indirect Address 1") == ct.address("Hardware Error Status")
+    core.enable()
+    assert [emu.servo(i).torque_on for i in (1, 2)] == [True, True]
+    assert [r.name for r in core.cycle()] == NAMES
+
+
+def test_a_missed_read_is_retried_in_the_cycle_and_counted(rig):
+    emu = LossyBus((1, 2), positions={1: 1000, 2: 6000})
+    core, emu = rig(emulator=emu, offline_after_failures=1)  # one unanswered cycle: offline
+    core.open()
+    reads, missed, recovered = (counters(core, k) for k in ("reads", "missed_reads", "retries_recovered"))
+    start = len(emu.history)
+    first = set()
+
+    def group_and_first_read(packet):  # every group read's reply lost, and each servo's next READ's
+        if packet.name == "FAST_SYNC_READ":
+            first.clear()
+            return True
+        if packet.name == "READ" and packet.packet_id not in first:
+            first.add(packet.packet_id)
+            return True
+        return False
+    emu.lose = group_and_first_read
+    for readings in cycles(core, 20):
+        assert [r.name for r in readings] == NAMES, core.diagnostics()
+    assert all(s.online and not s.failures for s in core.servos)
+    assert all(d["level"] == OK for d in core.diagnostics())
+    sent = list(emu.history)[start:]
+    for k, i in enumerate((1, 2)):
+        attempts = sum(1 for _, name, pid in sent if name == "FAST_SYNC_READ" or (name == "READ" and pid == i))
+        assert counters(core, "reads")[k] - reads[k] == attempts >= 60
+        assert counters(core, "retries_recovered")[k] - recovered[k] == 20
+        # each read either missed or brought the servo (the group reads never did)
+        assert (counters(core, "missed_reads")[k] - missed[k]) + 20 == attempts
+
+
+def test_reply_timeout_follows_the_measured_round_trips(rig):
+    core, emu = rig(usb_latency_timer_ms=4.0)  # the rig's: 2 x 4 + 2 = 10 ms, the floor
+    core.open()
+
+    def timeout_rule():  # max(floor, min(cap, 2 x p99)), ms
+        values = core.diagnostics()[1]["values"]
+        p99, timeout = float(values["rtt_p99_ms"]), float(values["reply_timeout_ms"])
+        return timeout == pytest.approx(max(10.0, min(50.0, 2 * p99)), abs=0.06)
+    assert timeout_rule()
+    emu.command("late 2 0.008")  # within the floor: the group reads take >= 8 ms from now on
+    cycles(core, 80)
+    values = core.diagnostics()[1]["values"]
+    assert float(values["rtt_p99_ms"]) >= 8.0 and float(values["rtt_p50_ms"]) > 0
+    assert float(values["reply_timeout_ms"]) >= 16.0 and timeout_rule()
+    # 12 ms: beyond the floor, which would miss every group read, but within twice the p99
+    emu.command("late 2 0.012")
+    reads, missed = counters(core, "reads"), counters(core, "missed_reads")
+    for readings in cycles(core, 100):
+        assert core.servos[1].online, core.diagnostics()[1]["message"]
+    new_reads = counters(core, "reads")[1] - reads[1]
+    assert counters(core, "missed_reads")[1] - missed[1] < new_reads / 2
+    assert float(core.diagnostics()[1]["values"]["reply_timeout_ms"]) >= 24.0 and timeout_rule()

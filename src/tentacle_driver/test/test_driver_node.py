@@ -64,6 +64,15 @@ def test_driver_node_with_emulator(launch, ros, tmp_path, monkeypatch):
         ros.wait_for(reached, 15, what)
 
     follow(0.5, -0.3, "the winches following winch_commands")
+    # the read counts and round trips, per servo on /diagnostics (a benchmark reads them there)
+    n_diag = len(diags)
+    ros.wait_for(lambda: len(diags) > n_diag, 10, "a /diagnostics after the winches moved")
+    for winch in ("winch_1", "winch_2"):
+        values = {kv.key: kv.value for kv in status(winch).values}
+        reads, missed, recovered = (int(values[k]) for k in ("reads", "missed_reads", "retries_recovered"))
+        assert reads > 50 and 0 <= recovered <= missed <= reads, values
+        p50, p99, wait = (float(values[k]) for k in ("rtt_p50_ms", "rtt_p99_ms", "reply_timeout_ms"))
+        assert 0 < p50 <= p99 and wait >= 10.0, values  # the shipped latency timer, 4 ms: floor 10 ms
     effort_ok = all(len(m.effort) == len(m.name) == len(m.velocity) for m in states[-20:])
     assert effort_ok
     follow(2 * math.pi, -0.3, "winch_1 at its limit")

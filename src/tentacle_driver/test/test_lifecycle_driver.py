@@ -79,9 +79,9 @@ class Rig:
     def state(self) -> str:
         return self._call(self.get, GetState.Request(), "get_state").current_state.label
 
-    def transition(self, transition_id: int) -> bool:
-        request = ChangeState.Request(transition=Transition(id=transition_id))
-        return self._call(self.change, request, f"change_state {transition_id}").success
+    def transition(self, transition_id: int, label: str = "") -> bool:
+        request = ChangeState.Request(transition=Transition(id=transition_id, label=label))
+        return self._call(self.change, request, f"change_state {transition_id} {label!r}").success
 
     # -- what the servos and the driver show ---------------------------------------------
     def register(self, servo_id: int, name: str) -> int:
@@ -255,3 +255,40 @@ def test_autostart_without_a_port_exits_1_naming_it(rig):
     assert r.driver.proc.returncode == 1
     assert f"driver_node: configure failed at" in r.driver.output()
     assert f"cannot open {r.link}" in r.driver.output()
+
+
+def test_invalid_transitions_are_answered_false_and_the_node_drives_on(rig):
+    """A transition the current state lacks is answered success false (the reason in the log);
+    the node stays alive, in its state, still driving; a valid sequence then works."""
+    r = rig("hold")
+    r.start_bus()
+    r.start_driver("-p", "autostart:=false")
+    assert r.state() == "unconfigured"
+    T = Transition
+    for tid, label in ((T.TRANSITION_ACTIVATE, ""), (T.TRANSITION_DEACTIVATE, ""), (T.TRANSITION_CLEANUP, ""),
+                       (T.TRANSITION_ACTIVE_SHUTDOWN, ""), (99, ""), (0, "activate"), (0, "no such transition")):
+        assert not r.transition(tid, label), (tid, label)
+        assert r.state() == "unconfigured" and r.driver.alive(), r.driver.output()
+    assert "change_state: activate (3) refused: not available in state unconfigured; available: " \
+           "configure (1), shutdown (5)" in r.driver.output()
+    assert not r.port_open() and r.torque() == [False, False]
+
+    assert r.transition(T.TRANSITION_CONFIGURE) and r.transition(T.TRANSITION_ACTIVATE), r.driver.output()
+    r.follow(0.3, -0.2)
+    # cleanup while active would close the port under a running loop: refused, the servos stay driven
+    for tid, label in ((T.TRANSITION_CLEANUP, ""), (T.TRANSITION_CONFIGURE, ""), (T.TRANSITION_ACTIVATE, ""),
+                       (T.TRANSITION_UNCONFIGURED_SHUTDOWN, ""), (0, "cleanup")):
+        assert not r.transition(tid, label), (tid, label)
+        assert r.state() == "active" and r.driver.alive(), r.driver.output()
+    assert "change_state: cleanup (2) refused: not available in state active" in r.driver.output()
+    assert r.port_open() and r.torque() == [True, True]
+    r.follow(-0.1, 0.2)  # still driving
+
+    assert r.transition(T.TRANSITION_DEACTIVATE) and r.transition(T.TRANSITION_CLEANUP)
+    assert r.transition(T.TRANSITION_UNCONFIGURED_SHUTDOWN)
+    assert r.state() == "finalized"
+    for tid in (T.TRANSITION_UNCONFIGURED_SHUTDOWN, T.TRANSITION_INACTIVE_SHUTDOWN, T.TRANSITION_ACTIVE_SHUTDOWN):
+        assert not r.transition(tid), tid  # a second shutdown
+        assert r.state() == "finalized" and r.driver.alive(), r.driver.output()
+    assert "Traceback" not in r.driver.output()
+    assert "driver_node: stopped (unconfigured); the port was closed already" in r.stop_driver()

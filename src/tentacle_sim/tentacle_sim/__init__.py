@@ -10,7 +10,9 @@ hardware for these without the product code knowing.
   XM430's control table and motion), :mod:`emulator` (the bus on a pseudo-terminal),
   :mod:`tendon_load` and :mod:`physical_chain` (the chain the winches pull: build errors,
   friction, stretch, backlash), :mod:`chain_process` (that chain stepped in its own process),
-  :mod:`emulator_node` (``ros2 run tentacle_sim bus_emulator``); ``emulation-build`` draws a build.
+  :mod:`bus_process` (the emulated bus in its own process), :mod:`child` (how both start and
+  stop), :mod:`emulator_node` (``ros2 run tentacle_sim bus_emulator``); ``emulation-build``
+  draws a build.
 * The camera: :mod:`renderer` (the chain's tags as the camera sees them), :mod:`trajectory`,
   :mod:`render_node` (``ros2 run tentacle_sim render_publisher``) and :mod:`render_cli`
   (``tentacle-vision-render``).

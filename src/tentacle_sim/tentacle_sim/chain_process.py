@@ -1,42 +1,53 @@
-"""The emulated rig's physical chain in a process of its own, for the bus emulator.
+"""The emulated rig's true chain in a process of its own, for the bus emulator.
 
-A step of :class:`~tentacle_sim.physical_chain.PhysicalChain` is milliseconds of numpy
-(up to ~0.1 s on a large jump), and in the emulator's process it holds the GIL from the bus
-thread, whose replies are timed to the wire: the driver then sees servos miss their read
-deadline (3 in a row: "not answering"). So the chain runs in a child process and the
+A servo answers in microseconds whatever the chain it pulls is doing, so no solver may run
+beside the bus thread: there it holds the GIL from it, whose replies are timed to the wire,
+and the driver sees servos miss their reply deadline ("not answering"). A step of :class:`~tentacle_sim.physical_chain.PhysicalChain` is milliseconds of
+numpy (up to ~0.1 s on a large jump); even the ideal model's ``tentacle_model.solve`` is
+stretched by a busy host. So the chain, ideal or physical, runs in a child process and the
 emulator only exchanges a line per step with it:
 
     parent -> child: ``<stamp_ns> <θ_A,1> ... <θ_A,M>``            (rad, shaft angles)
     child -> parent: ``<stamp_ns> <θ_J,1> ... <θ_J,N> <τ_1> ... <τ_M>``  (rad, N m)
 
 one request at a time (the child is never more than one step behind the servos). Floats
-are written with ``repr``, so nothing is rounded on the way.
+are written with ``repr``, so nothing is rounded on the way. τ is the winch torque of the
+flexion tendon's tension, T R^A.
 
-``python -m tentacle_sim.chain_process BUILD.yaml CHAIN.yaml`` is the child.
+The child stops with its parent, silently (:mod:`tentacle_sim.child`).
+
+``python -m tentacle_sim.chain_process BUILD.yaml CHAIN.yaml|'' PARENT_PID`` is the child
+(CHAIN '' = the ideal model, ``tentacle_model.solve`` of the build).
 """
 from __future__ import annotations
 
-import os
 import select
-import subprocess
 import sys
 
 import numpy as np
 
+from . import child
+
 
 class ChainProcess:
-    """A :class:`PhysicalChain` of ``build_file`` with the non-idealities of ``chain_file``,
-    stepped in a child process (see the module docstring)."""
+    """The true chain of ``build_file``, stepped in a child process (see the module docstring).
+
+    Args:
+        build_file: design YAML of the build.
+        chain_file: non-idealities YAML of a :class:`PhysicalChain`; '' = the ideal model.
+        num_joints, num_winches: N and M of the build.
+
+    Start and restart it from the node's main thread (:mod:`tentacle_sim.child`).
+    """
 
     def __init__(self, build_file: str, chain_file: str, num_joints: int, num_winches: int):
-        self.args = [sys.executable, "-m", "tentacle_sim.chain_process", str(build_file), str(chain_file)]
+        self.args = (str(build_file), str(chain_file))
         self.n, self.m = num_joints, num_winches
         self.restarts = 0
         self._start()
 
     def _start(self) -> None:
-        self.proc = subprocess.Popen(self.args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                                     bufsize=1, env=os.environ.copy())
+        self.proc = child.start("tentacle_sim.chain_process", *self.args)
         self.busy = False
 
     @property
@@ -50,8 +61,11 @@ class ChainProcess:
         if not self.alive:  # a crashed child starts over from the straight chain
             self.restarts += 1
             self._start()
-        self.proc.stdin.write(" ".join([str(int(stamp_ns))] + [repr(float(a)) for a in winch_angles]) + "\n")
-        self.proc.stdin.flush()
+        try:
+            self.proc.stdin.write(" ".join([str(int(stamp_ns))] + [repr(float(a)) for a in winch_angles]) + "\n")
+            self.proc.stdin.flush()
+        except BrokenPipeError:  # it died meanwhile: the next submit restarts it
+            return False
         self.busy = True
         return True
 
@@ -68,28 +82,44 @@ class ChainProcess:
         return int(values[0]), data[:self.n], data[self.n:self.n + self.m]
 
     def close(self) -> None:
-        if self.alive:
-            self.proc.stdin.close()
-            try:
-                self.proc.wait(2)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        child.stop(self.proc)
+
+
+def _ideal(build):
+    from tentacle_model import solve
+
+    def step(winch_angles):
+        eq = solve(build, winch_angles)
+        return eq.joint_angles, np.asarray(eq.tension, dtype=float) * build.winch_radii
+    return step
+
+
+def _physical(build, chain_file):
+    from .physical_chain import NonIdealities, PhysicalChain
+
+    chain = PhysicalChain(build, NonIdealities.from_yaml(chain_file))
+
+    def step(winch_angles):
+        state = chain.step(winch_angles)
+        return state.joint_angles, state.winch_torque
+    return step
 
 
 def main(argv=None) -> int:
+    build_file, chain_file, parent = (argv or sys.argv[1:])[:3]
+    child.become_child(int(parent))
     from tentacle_model import TendonDesign
 
-    from .physical_chain import NonIdealities, PhysicalChain
-
-    build_file, chain_file = (argv or sys.argv[1:])[:2]
-    chain = PhysicalChain(TendonDesign.from_yaml(build_file), NonIdealities.from_yaml(chain_file))
-    for line in sys.stdin:
-        values = line.split()
-        state = chain.step(np.array([float(v) for v in values[1:]]))
-        out = [values[0]] + [repr(float(x)) for x in (*state.joint_angles, *state.winch_torque)]
-        sys.stdout.write(" ".join(out) + "\n")
-        sys.stdout.flush()
+    build = TendonDesign.from_yaml(build_file)
+    step = _physical(build, chain_file) if chain_file else _ideal(build)
+    try:
+        for line in sys.stdin:
+            values = line.split()
+            joints, torque = step(np.array([float(v) for v in values[1:]]))
+            sys.stdout.write(" ".join([values[0]] + [repr(float(x)) for x in (*joints, *torque)]) + "\n")
+            sys.stdout.flush()
+    except BrokenPipeError:  # the parent went while it was answering
+        child.quiet_stdout()
     return 0
 
 

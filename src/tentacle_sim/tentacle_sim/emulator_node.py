@@ -11,7 +11,7 @@ Prints ``bus_emulator: port <path>`` once the pty is open; point the driver at i
         that ships it (:func:`tentacle_model.paths.resolve_input`).
     baudrate (int): the servos' baud rate, overrides the config's (0 keeps it).
     firmware_version (int): below 45 the servos have no Fast Sync Read (default 48).
-    load_model (bool): present current from the design's tendon tensions (default true).
+    load_model (bool): present current from the true chain's tendon tensions (default true).
     link (string): also make this path a symlink to the pty ('' for none).
     boot_time_s (double): silence after REBOOT (default 0.05 s).
     faults (string[]): fault commands applied at start, e.g. ``['late 2 0.002']``.
@@ -22,17 +22,18 @@ Prints ``bus_emulator: port <path>`` once the pty is open; point the driver at i
     physical_chain (string): non-idealities YAML (``config/emulation/physical_chain.yaml``):
         the servos' load and the true joint angles come from a
         :class:`~tentacle_sim.physical_chain.PhysicalChain` of the build; '' = the ideal
-        model (``tentacle_model.solve`` of the build, per bus packet, as before).
+        model (``tentacle_model.solve`` of the build).
     truth_rate_hz (double): how often the true chain is stepped from the servos' present
         shaft angles and ``true_joint_states`` published, Hz (default 100, in (0, 1000]).
 
 Topics: ``true_joint_states`` (contract topic, sensor_msgs/JointState, joint_1..joint_N, rad,
 stamped with the time the shaft angles were read) at ``truth_rate_hz``: the physical chain's
-joint angles, or the ideal model's of the build without one. With a physical chain the
-servos' Present Current follows its winch torques (updated at the same rate; the bus thread
-reads the latest under the bus lock). The chain is stepped in a child process
-(:mod:`tentacle_sim.chain_process`), one step behind the servos at most, so that its
-solver never delays a servo's reply. Emulation only: no product node uses it.
+joint angles, or the ideal model's of the build without one. The servos' Present Current
+follows the chain's winch torques (updated at the same rate). The node is only the ROS side:
+the servo bus runs in a child process (:mod:`tentacle_sim.bus_process`), the chain, ideal or
+physical, in another (:mod:`tentacle_sim.chain_process`, one step behind the servos at most),
+so that neither a solver nor an rclpy call ever delays a servo's reply; both stop with the
+node (:mod:`tentacle_sim.child`). Emulation only: no product node uses it.
 
 Faults on command: publish a fault command (std_msgs/String) to ``~/fault``, e.g.
 ``offline 2``, ``online 2``, ``hardware_error 1 0x20``, ``late 2 0.005``, ``corrupt 0.1``,
@@ -44,14 +45,13 @@ from __future__ import annotations
 import os
 import sys
 
-import numpy as np
 import rclpy
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from tentacle_model import DesignError, TendonDesign, solve
+from tentacle_model import DesignError, TendonDesign
 from tentacle_interfaces.contract import qos_profile
 from tentacle_model.names import joint_names
 from tentacle_model.paths import EMULATION, resolve_input
@@ -59,10 +59,10 @@ from tentacle_ros.node_main import spin_node
 from tentacle_ros.params import declare
 
 from tentacle_driver import config as driver_config
-from .emulator import BusEmulator
+from .bus_process import BusProcess
 from .chain_process import ChainProcess
 from .physical_chain import NonIdealities
-from .tendon_load import ChainLoad, TendonLoad
+from .tendon_load import ChainLoad
 
 
 def _design(param: str, path: str) -> TendonDesign:
@@ -109,27 +109,22 @@ class BusEmulatorNode(Node):
         if design.num_winches != cfg.num_winches:
             raise ValueError(f"design: {design.num_winches} winches, but the config has {cfg.num_winches} servos")
         args = (cfg.ids, [w.zero_offset for w in cfg.winches], [w.direction for w in cfg.winches], cfg.model)
-        self.build = build
+        # a real servo answers in microseconds whatever its load or the host does: the chain
+        # (ideal or physical) and the bus each run in a process of their own, so that neither a
+        # solver nor rclpy (whose publish holds the GIL while the middleware blocks) ever shares
+        # an interpreter with the bus thread, whose replies are timed to the wire
+        self.truth = ChainLoad(build, *args)  # winch angles and currents of the chain's torques
         self.follow_goals = False
-        self.chain = None
         if chain_file:
             nonideal = NonIdealities.from_yaml(chain_file)  # NonIdealityError is a ValueError
-            self.chain_load = ChainLoad(build, *args)
             self.follow_goals = not nonideal.profile_lag.enabled
-            self.truth = self.chain_load
-            # its own process: a step's milliseconds of numpy must not hold the GIL from the
-            # bus thread, whose replies are timed to the wire
-            self.chain = ChainProcess(build_file or design_path, chain_file,
-                                      build.num_joints, build.num_winches)
-        else:
-            self.chain_load = None
-            self.truth = TendonLoad(build, *args)
-        load = (self.chain_load or self.truth) if use_load else None
-        self.bus = BusEmulator(cfg.ids, cfg.model, baudrate, zeros, firmware, load, boot, seed)
+        self.chain = ChainProcess(build_file or design_path, chain_file, build.num_joints, build.num_winches)
+        self.use_load = use_load
+        self.bus = BusProcess(cfg.ids, cfg.model, baudrate, zeros, firmware, use_load, boot, seed)
         for text in faults:
             if text.strip():
                 self.bus.command(text)
-        port = self.bus.open()
+        port = self.bus.port
         if self.link:
             if os.path.islink(self.link):
                 os.unlink(self.link)
@@ -146,27 +141,21 @@ class BusEmulatorNode(Node):
                                f"true_joint_states at {truth_rate:g} Hz")
 
     def _shaft_ticks(self):
-        """(stamp, {id: shaft angle, ticks}) read under the bus lock, servos advanced to now."""
-        with self.bus.lock:
-            stamp = self.get_clock().now()
-            ticks = {}
-            for i in self.truth.ids:
-                servo = self.bus.servo(i)
-                ticks[i] = servo.goal if self.follow_goals else servo.position
-        return stamp, ticks
+        """(stamp, {id: shaft angle, ticks}): the servos advanced to now, asked at the stamp."""
+        stamp = self.get_clock().now()
+        return stamp, self.bus.shaft_ticks(goals=self.follow_goals)
 
     def on_truth(self):
         stamp, ticks = self._shaft_ticks()
-        if self.chain is not None:
-            solved = self.chain.poll(timeout=0.5 / self.truth_rate)
-            self.chain.submit(stamp.nanoseconds, self.truth.winch_angles(ticks))
-            if solved is None:
-                return  # still solving (a large jump), or the child is being restarted
-            stamp_ns, angles, torque = solved
-            self.chain_load.set_torque(torque)
-            stamp = Time(nanoseconds=stamp_ns)
-        else:
-            angles = np.asarray(solve(self.build, self.truth.winch_angles(ticks)).joint_angles)
+        solved = self.chain.poll(timeout=0.5 / self.truth_rate)
+        self.chain.submit(stamp.nanoseconds, self.truth.winch_angles(ticks))
+        if solved is None:
+            return  # still solving (a large jump), or the child is being restarted
+        stamp_ns, angles, torque = solved
+        self.truth.set_torque(torque)
+        if self.use_load:
+            self.bus.set_currents(self.truth.currents(None))
+        stamp = Time(nanoseconds=stamp_ns)
         msg = JointState()
         msg.header.stamp = stamp.to_msg()
         msg.name = self.names
@@ -186,8 +175,7 @@ class BusEmulatorNode(Node):
         self.get_logger().info(f"fault: {done}")
 
     def close(self):
-        if self.chain is not None:
-            self.chain.close()
+        self.chain.close()
         self.bus.close()
         if self.link and os.path.islink(self.link):
             os.unlink(self.link)

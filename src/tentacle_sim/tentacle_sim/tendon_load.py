@@ -6,8 +6,11 @@ angle ``ticks`` in the emulator's true, multi-turn frame; ``zero`` where the win
 equilibrium; holding them takes the winch torque τ_i = T_i R^A_i (N m, towards winding),
 so the motor draws I_i = direction_i τ_i / k_t (A) with the model's torque constant k_t.
 
-:class:`ChainLoad` takes the tensions of the emulated rig's physical chain instead
-(:mod:`tentacle_sim.physical_chain`), stepped on a timer rather than per packet.
+:class:`TendonLoad` solves at every call, i.e. in the bus thread at every packet: for tests
+that run a :class:`~tentacle_sim.emulator.BusEmulator` in their own process. The
+``bus_emulator`` node uses :class:`ChainLoad`, a table of currents that the true chain (ideal
+or physical, stepped in a child process on a timer: :mod:`tentacle_sim.chain_process`)
+refreshes, so that no solve ever runs in the bus thread.
 """
 from __future__ import annotations
 
@@ -57,11 +60,11 @@ class TendonLoad:
 
 
 class ChainLoad(TendonLoad):
-    """Motor currents from a :class:`~tentacle_sim.physical_chain.PhysicalChain` (the emulated
-    rig's true chain), in place of the ideal model.
+    """Motor currents from the emulated rig's true chain (a
+    :class:`~tentacle_sim.physical_chain.PhysicalChain`, or the ideal model of the build).
 
-    The chain is path dependent and its step costs milliseconds, so it is not evaluated per
-    bus packet: the emulator node's truth timer steps it (in its own process,
+    A step costs milliseconds (a physical chain is also path dependent), so it is not
+    evaluated per bus packet: the emulator node's truth timer steps it (in its own process,
     :class:`~tentacle_sim.chain_process.ChainProcess`) and hands the winch torques to
     :meth:`set_torque`, which replaces the current table in one assignment; :meth:`currents`
     (the bus thread, under the bus lock) returns the latest table whatever the positions.
