@@ -71,8 +71,10 @@ class Node:
     def output(self) -> str:
         return self.log_path.read_text(errors="replace")
 
-    def stop(self) -> int:
-        """SIGTERM to the node's PID (ros2 run execs, so it is the node); it must be gone."""
+    def stop(self) -> int | str:
+        """SIGTERM to the node's PID (ros2 run execs, so it is the node); it must be gone.
+        Returns the exit code, or what went wrong: never raises, so that a caller stopping
+        several nodes stops every one of them before it fails."""
         pid = self.proc.pid
         if self.proc.poll() is None:
             os.kill(pid, signal.SIGTERM)
@@ -81,10 +83,10 @@ class Node:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
-                pytest.fail(f"{self.name} (pid {pid}) ignored SIGTERM for 15 s:\n{self.output()}")
+                self._log.close()
+                return f"ignored SIGTERM for 15 s (pid {pid}, killed)"
         self._log.close()
-        assert not live(pid), f"{self.name}: pid {pid} still there after SIGTERM"
-        return self.proc.returncode
+        return f"pid {pid} still there after SIGTERM" if live(pid) else self.proc.returncode
 
 
 @pytest.fixture

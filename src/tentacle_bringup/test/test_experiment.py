@@ -23,8 +23,8 @@ def _nodes_of(run_marker: str) -> list[str]:
     return [line for line in out.splitlines() if run_marker in line and "ps -eo" not in line]
 
 
-# Alone: beside a CPU-bound test the emulated rig aborts episodes (issue 22: its bus emulator
-# answers at the pace of its physics, and the driver gives a servo up after 3 missed reads).
+# Alone: six nodes and a rendered camera, the suite's heaviest graph; it holds beside other
+# work (bench/bench_rig_under_load.py), but the tests beside it would only wait on the CPU.
 @pytest.mark.alone
 def test_emulated_rig_two_plus_two_episodes_closed_loop_no_worse(tmp_path):
     """The default policy (e2_stage1_rig, trained to close the loop) on the default seed."""

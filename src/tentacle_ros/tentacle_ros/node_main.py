@@ -41,20 +41,28 @@ class DropLog:
             self.logger.error(f"{topic}: not published, {why} ({self.dropped[topic]} dropped so far)")
 
 
-def _note_stop_signals() -> list:
+class _StopSignals(list):
+    """The stop signals this process received, in order; ``armed``: a SIGINT raises
+    KeyboardInterrupt (not while the node is being made: see :func:`spin_node`)."""
+
+    armed = False
+
+
+def _note_stop_signals() -> _StopSignals:
     """The stop signals this process receives, as they arrive (the list fills).
 
     Installed before ``rclpy.init``, whose handlers call the ones they find: a SIGINT still
-    raises KeyboardInterrupt, a SIGTERM still only shuts the context down. A signal can land
-    while rclpy is inside a C call (taking a message), which then fails with an unrelated
-    error (pybind11's "Unable to convert call argument") before the context reads as shut
-    down: with this list such an error is known to be part of the stop.
+    raises KeyboardInterrupt once armed, a SIGTERM still only shuts the context down. A
+    signal can land while rclpy is inside a C call (taking a message), which then fails with
+    an unrelated error (pybind11's "Unable to convert call argument") before the context
+    reads as shut down: with this list such an error is known to be part of the stop.
     """
-    seen = []
+    seen = _StopSignals()
 
     def on_interrupt(signum, frame):
         seen.append(signum)
-        raise KeyboardInterrupt
+        if seen.armed:
+            raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, on_interrupt)
     signal.signal(signal.SIGTERM, lambda signum, frame: seen.append(signum))
@@ -68,8 +76,12 @@ def spin_node(make_node, name: str, config_errors=(ValueError,), args=None) -> i
     node = None
     code = 0
     try:
+        # A Ctrl-C while the node is being made waits until it is whole, so that its close()
+        # runs (a half-made node, e.g. the emulator's pty link made, would be left behind).
         node = make_node()
-        rclpy.spin(node)
+        stopping.armed = True
+        if not stopping:
+            rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except config_errors as exc:
