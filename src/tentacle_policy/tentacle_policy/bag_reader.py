@@ -272,7 +272,7 @@ def _positions(path, topic, samples, names, origin, notes, kind, partial=False, 
     has one. ``repeats``: a message with the stamp and positions of the one before is the
     same sample sent again (the policy's command keep-alive) and is one row, not two.
     """
-    t, rows, bad, repeated = [], [], 0, 0
+    t, rows, bad = [], [], 0
     last = np.full(len(names), np.nan)
     for log_time, msg in samples:
         pos = np.asarray(msg.position, dtype=np.float64)
@@ -295,7 +295,9 @@ def _positions(path, topic, samples, names, origin, notes, kind, partial=False, 
             continue  # partial, and some winch has not been heard from yet
         stamp = _stamp_ns(msg.header.stamp, log_time)
         if repeats and t and stamp == t[-1] and np.array_equal(pos, rows[-1]):
-            repeated += 1
+            continue
+        if partial and t and stamp == t[-1]:
+            rows[-1] = pos  # the rest of the same sample: it completes the row, not a second one
             continue
         t.append(stamp)
         rows.append(pos)

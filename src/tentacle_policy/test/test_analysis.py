@@ -108,13 +108,15 @@ def commands(rng, design, k):
 
 def write_bag(path, design, episodes, *, lag=0.02, step=0.05, rate=100.0, joint_offset=(0.0, 0.0, 0.0),
               winch_offset=(0.0, 0.0), tip_offset=(0.0, 0.0), truth=False, metadata=True, design_topic=False,
-              namespace="/tentacle", chunk_size=1 << 20, writer=BagWriter):
+              namespace="/tentacle", chunk_size=1 << 20, writer=BagWriter, split_winches=False, keepalive=False):
     """A recording of the model's own rollout with known errors; returns its timeline.
 
     Each episode: START, its commands every ``step`` s, END one step after the last. The
     servo reaches command + ``winch_offset``, the chain is the model there; the camera
     (``rate`` Hz, stamps off the command grid) sees it ``lag`` s late plus ``joint_offset``,
-    the end effector is the model's tip plus ``tip_offset``.
+    the end effector is the model's tip plus ``tip_offset``. ``split_winches``: each winch
+    in a winch_states message of its own, as the driver publishes when one servo answered;
+    ``keepalive``: every command sent twice with its stamp, as the policy node's keep-alive.
     """
     jo, wo, to = (np.asarray(x, dtype=np.float64) for x in (joint_offset, winch_offset, tip_offset))
     cmd_t, cmd_q, timeline = [], [], []
@@ -150,12 +152,17 @@ def write_bag(path, design, episodes, *, lag=0.02, step=0.05, rate=100.0, joint_
     jn, wn = joint_names(design.num_joints), winch_names(design.num_winches)
     for i, s in enumerate(samples):
         out += [(s + 1_000_000, ch["joint_states"], joint_state(s, jn, theta[i] + jo), None),
-                (s + 1_000_000, ch["winch_states"], joint_state(s, wn, winch[i]), None),
                 (s + 1_000_000, ch["end_effector"], point_stamped(s, tip[i]), None)]
+        if split_winches:
+            out += [(s + 1_000_000, ch["winch_states"], joint_state(s, [n], [w]), None) for n, w in zip(wn, winch[i])]
+        else:
+            out.append((s + 1_000_000, ch["winch_states"], joint_state(s, wn, winch[i]), None))
         if truth:
             out.append((s + 1_000_000, ch["true_joint_states"], joint_state(s, jn, theta[i]), None))
     for ts_, q in zip(cmd_t, cmd_q):
         out.append((ts_ + 500_000, ch["winch_commands"], joint_state(ts_, wn, q), None))
+        if keepalive:
+            out.append((ts_ + 20_000_000, ch["winch_commands"], joint_state(ts_, wn, q), None))
     for ep, tl in zip(episodes, timeline):
         last = np.searchsorted(samples, tl["end"], side="right") - 1  # what the policy saw at END
         published = ep.get("published", float(np.linalg.norm(tip[last] - np.asarray(ep["goal"]))))
@@ -334,6 +341,23 @@ def test_empty_tables_are_left_out_consistently_and_a_foreign_design_is_warned_o
     assert f"WARNING: --design has digest {other.digest()[:12]}, the bag recorded {design.digest()[:12]}" in out, out
     assert main([str(tmp_path / "ok.mcap"), "--out", str(tmp_path / "o3"), "--design", str(PAPER)]) == 0
     assert "WARNING" not in capsys.readouterr().out  # the bag's own design: nothing to warn of
+
+
+def test_winch_states_a_servo_at_a_time_and_command_keepalives_change_nothing(design, tmp_path):
+    """The driver publishes the servos that answered (a message may name one winch); the
+    policy node sends its last command again with its stamp while a step waits: the analysis
+    merges the first and reads the second as the one command it is."""
+    eps = standard_episodes(design, seed=4)
+    write_bag(tmp_path / "whole.mcap", design, eps, joint_offset=JOINT_OFFSET, tip_offset=TIP_OFFSET)
+    write_bag(tmp_path / "split.mcap", design, eps, joint_offset=JOINT_OFFSET, tip_offset=TIP_OFFSET,
+              split_winches=True, keepalive=True)
+    whole = analyze_bags([tmp_path / "whole.mcap"], tmp_path / "o1")
+    split = analyze_bags([tmp_path / "split.mcap"], tmp_path / "o2")
+    assert split["table2"] and len(split["table2"]) == len(whole["table2"])
+    for a, b in zip(whole["table2"], split["table2"]):
+        assert a["n"] == b["n"] and a["joint_error_rad"] == pytest.approx(b["joint_error_rad"], abs=1e-12), (a, b)
+    assert split["lag_s"] == pytest.approx(whole["lag_s"])
+    assert not any("skipped" in n for n in split["notes"]), split["notes"]
 
 
 def test_design_from_the_topic_in_another_namespace_or_from_the_command_line(design, tmp_path, capsys):
