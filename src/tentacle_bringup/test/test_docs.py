@@ -98,6 +98,7 @@ COMMANDS = {
     "python bench/bench_sim_node.py": "help",
     "python bench/bench_vision.py": "help",
     "python bench/bench_driver.py": "help",
+    "python bench/bench_rig_under_load.py": "help",
     "python bench/bench_env.py": "help",
     "python bench/bench_ppo_pendulum.py": "help",
     "python bench/bench_training.py": "help",

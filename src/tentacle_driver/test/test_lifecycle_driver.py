@@ -77,7 +77,18 @@ class Rig:
         return future.result()
 
     def state(self) -> str:
-        return self._call(self.get, GetState.Request(), "get_state").current_state.label
+        # get_state is idempotent: asked again when an answer is late. A client can see the
+        # service before the server's reply writer has matched it (DDS discovers each end on
+        # its own), and that first reply is lost; seen once in a full parallel suite run.
+        for _ in range(3):
+            future = self.get.call_async(GetState.Request())
+            deadline = time.monotonic() + 7.0
+            while not future.done() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if future.done():
+                return future.result().current_state.label
+            self.get.remove_pending_request(future)
+        pytest.fail(f"get_state: no answer to 3 requests in 21 s\n{self.driver.output()}")
 
     def transition(self, transition_id: int, label: str = "") -> bool:
         request = ChangeState.Request(transition=Transition(id=transition_id, label=label))
