@@ -48,8 +48,17 @@ _GROUP_OF = {"R^F": "radius_error", "R^A": "radius_error", "L": "length_error", 
 
 def build_noise(identified_yaml: str | Path, scale: float) -> dict:
     """{task error field: scale × largest uncertainty of its parameters, m} from identified.yaml's
-    meta ``uncertainty_si`` (labels such as ``R^F[1,2]``); groups without one are left out."""
+    meta ``uncertainty_si`` (labels such as ``R^F[1,2]``); groups without one are left out.
+
+    Raises ValueError when identify left parameters unidentified (``meta.unidentified``, a run
+    forced past its rules): their uncertainty is unknown, not small, and a noise built without
+    them would train on a build more certain than the data say."""
     meta = (yaml.safe_load(Path(identified_yaml).read_text()) or {}).get("meta") or {}
+    if meta.get("unidentified"):
+        raise ValueError(f"{identified_yaml}: meta.unidentified: {', '.join(map(str, meta['unidentified']))} were not "
+                         "identified (identify was forced past its rules: "
+                         f"{', '.join(map(str, meta.get('forced_past') or [])) or 'see its report'}); their uncertainty "
+                         "is unknown, so no training noise can be built: identify again from an excitation bag")
     out: dict = {}
     for label, value in (meta.get("uncertainty_si") or {}).items():
         field = _GROUP_OF.get(label.split("[")[0])

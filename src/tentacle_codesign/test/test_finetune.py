@@ -2,6 +2,7 @@
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 from tentacle_codesign.cli import main
 from tentacle_codesign.finetune import build_noise
@@ -28,6 +29,19 @@ def test_build_noise_is_the_scaled_largest_uncertainty_per_group(tmp_path):
     assert noise.keys() == {"radius_error", "length_error", "pre_elongation_error"}
     assert np.allclose([noise["radius_error"], noise["length_error"], noise["pre_elongation_error"]],
                        [1.5e-5, 1.2e-4, 3e-5], rtol=1e-12)
+
+
+def test_a_forced_identification_with_unidentified_parameters_is_refused(tmp_path, capsys):
+    d = TendonDesign.from_yaml(_identified(tmp_path))
+    forced = tmp_path / "forced.yaml"
+    d.to_yaml(forced, meta={"name": "identified", "uncertainty_si": {"L[2]": 4e-5},
+                            "unidentified": ["R^F[2,1]", "l_pre[1]"], "forced_past": ["rank"]})
+    with pytest.raises(ValueError, match=r"meta.unidentified: R\^F\[2,1\], l_pre\[1\] were not identified"):
+        build_noise(forced, 3.0)
+    code = main(["finetune", "--policy", str(REPO / "config" / "policies" / "e2_stage1_rig"), "--design",
+                 str(forced), "--run-dir", str(tmp_path / "run"), "--name", "ft", "--budget", "2000"])
+    assert code == 2 and "were not identified" in capsys.readouterr().err
+    assert not (tmp_path / "run" / "config").exists()
 
 
 def test_finetune_exports_a_policy_for_the_identified_build_no_worse_than_the_original(tmp_path):
