@@ -67,6 +67,13 @@ def _table1_cells(result: dict) -> list[list]:
 
 
 EMPTY = "  (no rows: no complete episode had the samples this table needs; see the notes)"
+EMPTY_EXCITATION = "  (no rows: excitation episodes have no goal to reach; they are in Table II only)"
+
+
+def _empty1(result: dict) -> str:
+    """Why Table I has no row: only excitation runs, or no complete episode with a distance."""
+    modes = {r["mode"] for r in result.get("episodes", []) if r.get("complete")}
+    return EMPTY_EXCITATION if modes == {"excitation"} else EMPTY
 
 
 def _left_out_lines(result: dict) -> list[str]:
@@ -93,7 +100,7 @@ def format_tables(result: dict) -> str:
     """Table I and Table II as aligned plain text beside the paper's numbers (what the CLI prints)."""
     lines = ["Table I: final distance to the goal (mm), per policy and mode, complete episodes only"]
     lines += _aligned(["policy", "mode", "n", "mean", "std", "median", "max", "aborted", "paper pulley radii",
-                       "paper preloads"], _table1_cells(result)) if result["table1"] else [EMPTY]
+                       "paper preloads"], _table1_cells(result)) if result["table1"] else [_empty1(result)]
     lines += ["  (paper: mean ± std of 20 real episodes per stage and mode)"]
     if result.get("left_out"):
         lines += [f"  left out, no result: {len(result['left_out'])} episode(s)"] + _left_out_lines(result)
@@ -236,7 +243,7 @@ def write_report(result: dict, bags: list[BagData], episodes: list[Episode], out
               "Complete episodes only (reached or timeout, every step sent); `aborted` counts the episodes of "
               "the same policy and mode that are no result (listed with their reasons below).", ""]
     lines += _md_table(["policy", "mode", "n", "mean", "std", "median", "max", "aborted", "paper, pulley-radii stage",
-                        "paper, preload stage"], _table1_cells(result)) if result["table1"] else [EMPTY.strip()]
+                        "paper, preload stage"], _table1_cells(result)) if result["table1"] else [_empty1(result).strip()]
     if result.get("left_out"):
         lines += ["", f"Left out, no result: {len(result['left_out'])} episode(s)", ""]
         lines += [f"- {line.strip()}" for line in _left_out_lines(result)]
