@@ -13,18 +13,30 @@ tentacle_codesign, whose own config names are its own) or the format id. A copy 
 silently when the owner changes; importing the owner's name cannot. A fabricated package (as
 in test_manifests.py) shows that each kind of copy is caught. Docstrings and messages may
 still name the words: only a literal that *is* the word counts.
+
+- ``tentacle_model.checks``: the range rule of a number and its words (``check_number``).
+  Outside checks.py, a string literal (an f-string's literal text joined, docstrings aside)
+  that is one of its kind words (``KIND_WORDS``: "an integer", "a finite number") or writes a
+  rule in them ("must be an integer ...", "a finite number > 0 ...") or in the spellings the
+  configs used before they called it ("must be a positive number", "must be finite and > 0")
+  is a check written by hand: its wording and its idea of a number (``True``, ``inf``, ``2.5``
+  for an integer) drift from every other config's. A rule check_number cannot write (an open
+  bound, a set of values, a bound in the servo's units) is worded otherwise and is not caught.
 """
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 from tentacle_interfaces import contract
 from tentacle_model import paths
+from tentacle_model.checks import KIND_WORDS
 
 SRC = Path(__file__).resolve().parents[2]
 CONTRACT = Path("tentacle_interfaces", "tentacle_interfaces", "contract.py")
 PATHS = Path("tentacle_model", "tentacle_model", "paths.py")
+CHECKS = Path("tentacle_model", "tentacle_model", "checks.py")
 
 TYPES = {t.type for t in contract.TOPICS.values()} | {s[0] for s in contract.SERVICES.values()}
 OUTCOME_NAMES = set(contract.OUTCOME_NAMES.values())
@@ -156,3 +168,66 @@ def test_a_fabricated_copy_of_each_kind_is_caught(tmp_path):
         "import it from tentacle_model.paths.POLICY_FORMAT",
     ]
     assert sorted(found) == sorted(expected), found
+
+
+_KINDS = "|".join(re.escape(words) for words in KIND_WORDS.values())
+#: A number rule in words, as check_number writes it or as the configs wrote it by hand.
+HAND_WRITTEN_RULE = re.compile(
+    rf"must be (?:{_KINDS}|a positive (?:number|integer)\b|finite and [<>])|(?:{_KINDS}) [<>]")
+
+
+def _texts(tree: ast.AST):
+    """(line, text) of every string literal but docstrings; an f-string's literal parts joined
+    with ``{}`` for each value, and each string inside a value on its own."""
+    skip = {id(node.value) for node in ast.walk(tree) if isinstance(node, ast.Expr)} \
+        | {id(v) for node in ast.walk(tree) if isinstance(node, ast.JoinedStr) for v in node.values}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.JoinedStr):
+            yield node.lineno, "".join(v.value if isinstance(v, ast.Constant) else "{}" for v in node.values)
+        elif _constant(node, str) and id(node) not in skip:
+            yield node.lineno, node.value
+
+
+def hand_written_rules(root: Path) -> list[str]:
+    """One line per number rule written by hand under ``root`` (a src/ folder of packages)."""
+    out = []
+    for pkg, rel, file in _sources(root):
+        where = Path(pkg, rel)
+        if where == CHECKS:
+            continue
+        for line, text in sorted(_texts(ast.parse(file.read_text(encoding="utf-8"), filename=str(file)))):
+            if text in KIND_WORDS.values() or HAND_WRITTEN_RULE.search(text):
+                out.append(f"{where.as_posix()}:{line}: {text!r} writes a number rule by hand; use "
+                           "tentacle_model.checks (check_number, or number_fits and number_rule)")
+    return out
+
+
+def test_no_package_writes_a_number_rule_by_hand():
+    assert hand_written_rules(SRC) == []
+
+
+def test_a_fabricated_hand_written_rule_is_caught(tmp_path):
+    _fake_package(tmp_path, "fake_pkg", (
+        '"""Each field must be an integer >= 1 (a docstring may say so)."""\n'
+        'def f(name, v, kind):\n'
+        '    raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")\n'
+        'RULE = ("rate", "a finite number > 0 (Hz)")\n'
+        'def g(key, kind):\n'
+        '    return f"{key}: must be {\'an integer\' if kind is int else \'a number\'}"\n'
+        'def h(name):\n'
+        '    return f"checks.{name}: must be a positive number", "cmaes.sigma: must be finite and > 0"\n'
+        'OTHER = ["every value must be finite", "must be in [0, 0.5)", "must be 1 or -1", "a number",\n'
+        '         "goal: must be finite and in frame base", "--jobs: must be >= 1"]\n'),
+        'TEXT = "x: must be an integer >= 1"\n')
+    (tmp_path / "tentacle_model" / "tentacle_model").mkdir(parents=True)
+    (tmp_path / "tentacle_model" / "package.xml").write_text("<package><name>tentacle_model</name></package>\n")
+    (tmp_path / "tentacle_model" / "tentacle_model" / "checks.py").write_text('KIND = "an integer"\n')
+    core = "fake_pkg/fake_pkg/core.py"
+    rule = "writes a number rule by hand; use tentacle_model.checks (check_number, or number_fits and number_rule)"
+    assert hand_written_rules(tmp_path) == [
+        f"{core}:3: '{{}}: must be an integer >= 1, got {{}}' {rule}",
+        f"{core}:4: 'a finite number > 0 (Hz)' {rule}",
+        f"{core}:6: 'an integer' {rule}",
+        f"{core}:8: 'checks.{{}}: must be a positive number' {rule}",
+        f"{core}:8: 'cmaes.sigma: must be finite and > 0' {rule}",
+    ]

@@ -32,6 +32,7 @@ from .design_space import DesignSpace
 from .method import OuterLoop
 from .training import Run, RunConfig, same_config
 from tentacle_model import TendonDesign
+from tentacle_model.checks import check_number
 from .config_fields import check_fields
 
 
@@ -46,13 +47,9 @@ class CMAESConfig:
     candidate_steps: int = 50_000
 
     def __post_init__(self):
-        if int(self.popsize) < 2:
-            raise ValueError(f"cmaes.popsize: must be an integer >= 2, got {self.popsize!r}")
-        for name in ("generations", "candidate_steps"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"cmaes.{name}: must be an integer >= 1, got {getattr(self, name)!r}")
-        if not (np.isfinite(self.sigma) and self.sigma > 0):
-            raise ValueError(f"cmaes.sigma: must be finite and > 0, got {self.sigma!r}")
+        for name, least in (("popsize", 2), ("generations", 1), ("candidate_steps", 1)):
+            check_number(f"cmaes.{name}", getattr(self, name), int, minimum=least)
+        check_number("cmaes.sigma", self.sigma, positive=True)
 
     @classmethod
     def from_dict(cls, data: dict) -> "CMAESConfig":

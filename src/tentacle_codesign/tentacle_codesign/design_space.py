@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from tentacle_model import FIELDS, DesignError, TendonDesign
+from tentacle_model.checks import check_number
 
 #: Fields a design space may free, in the order of the flat vector u.
 OPTIMISABLE = ("flexion_radii", "pre_elongation", "link_lengths")
@@ -47,10 +48,9 @@ class DesignBounds:
             lo, hi = (float(v) for v in getattr(self, name))
             if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
                 raise DesignError(f"bounds.{name}: must be (lo, hi) with finite lo < hi, got {(lo, hi)}")
-            if name != "pre_elongation" and lo <= 0:
-                raise DesignError(f"bounds.{name}: lower bound must be > 0, got {lo}")
-            if name == "pre_elongation" and lo < 0:
-                raise DesignError(f"bounds.{name}: lower bound must be >= 0 (a slack band cannot push), got {lo}")
+            # a pre-elongation may start at 0 (the band just taut) but not below: a slack band cannot push
+            check_number(f"bounds.{name} lower bound", lo, unit="m", error=DesignError,
+                         **(dict(minimum=0) if name == "pre_elongation" else dict(positive=True)))
             object.__setattr__(self, name, (lo, hi))
 
     @classmethod

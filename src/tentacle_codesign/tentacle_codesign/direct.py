@@ -34,6 +34,8 @@ import dataclasses
 import numpy as np
 import torch
 
+from tentacle_model.checks import check_number
+
 from .design_space import DesignSpace
 from .env import ReachConfig, build_errors, built, rollout, settle
 from .config_fields import check_fields
@@ -64,13 +66,12 @@ class DirectConfig:
     start_inset: float = 0.0
 
     def __post_init__(self):
-        if not self.design_lr > 0:
-            raise ValueError(f"direct.design_lr: must be > 0, got {self.design_lr}")
+        check_number("direct.design_lr", self.design_lr, positive=True)
+        # an open upper bound, which check_number does not write
         if not 0 <= self.start_inset < 0.5:
             raise ValueError(f"direct.start_inset: must be in [0, 0.5), got {self.start_inset}")
         for name in ("ppo_updates", "batch"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"direct.{name}: must be an integer >= 1, got {getattr(self, name)}")
+            check_number(f"direct.{name}", getattr(self, name), int, minimum=1)
 
     @classmethod
     def from_dict(cls, data: dict) -> "DirectConfig":
@@ -161,20 +162,14 @@ class StagesConfig:
     policy_refine_loss: str = "squared"
 
     def __post_init__(self):
-        if not self.refine_lr > 0:
-            raise ValueError(f"stages.refine_lr: must be > 0, got {self.refine_lr}")
-        if not self.policy_refine_lr > 0:
-            raise ValueError(f"stages.policy_refine_lr: must be > 0, got {self.policy_refine_lr}")
+        check_number("stages.refine_lr", self.refine_lr, positive=True)
+        check_number("stages.policy_refine_lr", self.policy_refine_lr, positive=True)
         if self.policy_refine_loss not in REFINE_LOSSES:
             raise ValueError(f"stages.policy_refine_loss: must be one of {REFINE_LOSSES}, got {self.policy_refine_loss!r}")
-        if not self.policy_refine_design_lr >= 0:
-            raise ValueError(f"stages.policy_refine_design_lr: must be >= 0, got {self.policy_refine_design_lr}")
+        check_number("stages.policy_refine_design_lr", self.policy_refine_design_lr, minimum=0)
         for name, least in (("warm_start", 0), ("warm_start_iters", 1), ("refine_steps", 0), ("refine_batch", 1),
                             ("warm_start_builds", 0), ("policy_refine_steps", 0), ("policy_refine_batch", 1)):
-            value = getattr(self, name)
-            if int(value) != value or value < least:
-                raise ValueError(f"stages.{name}: must be an integer >= {least}, got {value!r}")
-            setattr(self, name, int(value))
+            setattr(self, name, check_number(f"stages.{name}", getattr(self, name), int, minimum=least))
 
     @property
     def active(self) -> bool:
@@ -246,8 +241,8 @@ def static_search(space: DesignSpace, goal, samples: int, iters: int, seed: int 
         (G, M) rad, as ``goal``), ``reached`` (candidates within tolerance), ``candidates``
         and ``tolerance_m``).
     """
-    if int(samples) < 1 or int(iters) < 1:
-        raise ValueError(f"static_search: samples and iters must be >= 1, got {samples}, {iters}")
+    for name, value in (("samples", samples), ("iters", iters)):
+        check_number(f"static_search.{name}", value, int, minimum=1)
     target = torch.as_tensor(np.array(goal, dtype=np.float64))
     single = target.dim() == 1
     target = target.reshape(-1, 2)

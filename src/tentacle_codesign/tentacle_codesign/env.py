@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from tentacle_model import FIELDS, TendonDesign, end_effector, solve_arrays
+from tentacle_model.checks import check_number
 
 from .design_space import design_tensors
 from .config_fields import check_fields
@@ -46,6 +47,18 @@ def paper_goal_to_base(a: float, b: float) -> tuple[float, float]:
     towards the flexion side (our y, to the chain's left); see README, "The model".
     """
     return (float(b), float(a))
+
+
+# ReachConfig's number fields -> their rule (tentacle_model.checks), units as its docstring says
+_NUMBER_RULES = {
+    "max_step": dict(positive=True, unit="rad"), "bonus_radius": dict(positive=True, unit="m"),
+    "bonus": dict(minimum=0), "goal_radius": dict(minimum=0, unit="m"),
+    "init_winch_noise": dict(minimum=0, unit="rad"), "radius_error": dict(minimum=0, unit="m"),
+    "length_error": dict(minimum=0, unit="m"), "pre_elongation_error": dict(minimum=0, unit="m"),
+    "joint_noise": dict(minimum=0, unit="rad"), "tip_noise": dict(minimum=0, unit="m"),
+    "winch_noise": dict(minimum=0, unit="rad"), "servo_error": dict(minimum=0, unit="rad"),
+    "obs_lag": dict(minimum=0, maximum=1),  # a fraction of the step
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,22 +125,11 @@ class ReachConfig:
                 if len(v) != 2 or not all(np.isfinite(v)):
                     raise ValueError(f"{name}: must be two finite numbers (x, y) in m, got {value!r}")
                 object.__setattr__(self, name, v)
-        if not int(self.horizon) == self.horizon or self.horizon < 1:
-            raise ValueError(f"horizon: must be an integer >= 1, got {self.horizon!r}")
-        object.__setattr__(self, "horizon", int(self.horizon))
+        object.__setattr__(self, "horizon", check_number("horizon", self.horizon, int, minimum=1))
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode: must be one of {ACTION_MODES}, got {self.action_mode!r}")
-        for name, strict in (("max_step", True), ("bonus_radius", True), ("bonus", False),
-                             ("goal_radius", False), ("init_winch_noise", False), ("radius_error", False),
-                             ("length_error", False), ("pre_elongation_error", False), ("joint_noise", False),
-                             ("tip_noise", False), ("winch_noise", False), ("servo_error", False),
-                             ("obs_lag", False)):
-            v = float(getattr(self, name))
-            if not np.isfinite(v) or v < 0 or (strict and v == 0):
-                raise ValueError(f"{name}: must be finite and {'>' if strict else '>='} 0, got {v!r}")
-            object.__setattr__(self, name, v)
-        if self.obs_lag > 1:
-            raise ValueError(f"obs_lag: must be in [0, 1] (a fraction of the step), got {self.obs_lag!r}")
+        for name, rule in _NUMBER_RULES.items():
+            object.__setattr__(self, name, check_number(name, getattr(self, name), **rule))
 
     @property
     def multi_goal(self) -> bool:
@@ -302,8 +304,7 @@ class TentacleReachEnv:
     """
 
     def __init__(self, design, config: ReachConfig, num_envs: int = 1, seed: int = 0, device="cpu"):
-        if int(num_envs) < 1:
-            raise ValueError(f"num_envs: must be >= 1, got {num_envs}")
+        check_number("num_envs", num_envs, int, minimum=1)
         self.config = config
         self.num_envs = int(num_envs)
         self.device = torch.device(device)

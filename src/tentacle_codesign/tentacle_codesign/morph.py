@@ -61,6 +61,7 @@ from torch import nn
 from torch.distributions import Normal
 
 from tentacle_model import end_effector, solve_arrays
+from tentacle_model.checks import check_number
 
 from .design_space import DesignSpace
 from .env import ReachConfig, TentacleReachEnv, command, rollout
@@ -110,19 +111,14 @@ class MorphConfig:
 
     def __post_init__(self):
         self.hidden = tuple(int(h) for h in self.hidden)
-        if not (np.isfinite(self.alpha) and self.alpha >= 0):
-            raise ValueError(f"morph.alpha: must be finite and >= 0, got {self.alpha!r}")
+        check_number("morph.alpha", self.alpha, minimum=0)
         for name in ("ee_scale", "pretrain_lr", "cma_sigma", "proxy_lr_scale"):
-            if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
-                raise ValueError(f"morph.{name}: must be finite and > 0, got {getattr(self, name)!r}")
-        for name in ("extract_every", "pretrain_samples", "popsize", "cma_iterations", "extract_batch"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"morph.{name}: must be an integer >= 1, got {getattr(self, name)!r}")
-            setattr(self, name, int(getattr(self, name)))
-        if int(self.pretrain_steps) < 0:
-            raise ValueError(f"morph.pretrain_steps: must be an integer >= 0, got {self.pretrain_steps!r}")
-        if self.popsize < 2:
-            raise ValueError(f"morph.popsize: CMA-ES needs >= 2 candidates, got {self.popsize}")
+            check_number(f"morph.{name}", getattr(self, name), positive=True)
+        # popsize: CMA-ES needs two candidates a generation
+        for name, least in (("extract_every", 1), ("pretrain_samples", 1), ("popsize", 2), ("cma_iterations", 1),
+                            ("extract_batch", 1)):
+            setattr(self, name, check_number(f"morph.{name}", getattr(self, name), int, minimum=least))
+        check_number("morph.pretrain_steps", self.pretrain_steps, int, minimum=0)
 
     @classmethod
     def from_dict(cls, data: dict) -> "MorphConfig":

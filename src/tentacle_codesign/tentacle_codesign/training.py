@@ -26,6 +26,7 @@ import torch
 import yaml
 
 from tentacle_model import TendonDesign
+from tentacle_model.checks import check_number
 
 from . import registry
 from .design_space import DesignBounds, DesignSpace, design_tensors
@@ -78,12 +79,8 @@ class RunConfig:
         spec = registry.get(self.method, kind="inner")
         self.sections = self._build_sections(dict(self.sections))
         for name in ("budget_steps", "num_envs", "checkpoint_every", "eval_episodes", "threads"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name}: must be an integer >= 1, got {getattr(self, name)!r}")
-            setattr(self, name, int(getattr(self, name)))
-        if int(self.fresh_eval_goals) < 0:
-            raise ValueError(f"fresh_eval_goals: must be an integer >= 0, got {self.fresh_eval_goals!r}")
-        self.fresh_eval_goals = int(self.fresh_eval_goals)
+            setattr(self, name, check_number(name, getattr(self, name), int, minimum=1))
+        self.fresh_eval_goals = check_number("fresh_eval_goals", self.fresh_eval_goals, int, minimum=0)
         self.free = tuple(self.free)
         if not spec.moves_design and self.stages.active:
             raise ValueError(f"stages: the static search and the refinements of the design move it; method "

@@ -20,12 +20,12 @@ parameters. Delete the homing file to go back to the config's zero offsets.
 from __future__ import annotations
 
 import dataclasses
-import math
 import re
 from pathlib import Path
 
 import yaml
 
+from tentacle_model.checks import check_number
 from tentacle_model.paths import DEFAULT_DRIVER, DESIGNS, DRIVER, InputNotFoundError, resolve_input, user_output_dir
 from tentacle_model.yamlfile import read_yaml
 
@@ -103,13 +103,26 @@ _FIELDS = {  # yaml key -> (attribute, type)
 }
 
 
-def _number(key, value, kind):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-            (kind is int and not float(value).is_integer()):
-        raise ConfigError(f"{key}: must be {'an integer' if kind is int else 'a number'}, got {value!r}")
-    if not math.isfinite(float(value)):
-        raise ConfigError(f"{key}: must be finite, got {value!r}")
-    return kind(value)
+# yaml key -> the bounds of a number field (tentacle_model.checks); a field not here has only
+# its type checked, or a rule that is no plain range (see _check)
+_RANGES = {
+    "rate_hz": dict(positive=True, maximum=1000, unit="Hz"),
+    "usb_latency_timer_ms": dict(positive=True, maximum=255, unit="ms"),
+    "return_delay_time_us": dict(minimum=0, maximum=508, unit="µs"),
+    "profile_velocity_rad_s": dict(unit="rad/s"), "profile_acceleration_rad_s2": dict(unit="rad/s^2"),
+    "current_limit_a": dict(unit="A"), "overload_current_a": dict(positive=True, unit="A"),
+    "command_timeout_s": dict(positive=True, unit="s"), "offline_after_failures": dict(minimum=1),
+    "reconnect_period_s": dict(positive=True, unit="s"),
+}
+
+
+def _number(key, value):
+    return check_number(key, value, _FIELDS[key][1], error=ConfigError, **_RANGES.get(key, {}))
+
+
+def _zero_offset(field, value):
+    return check_number(field, value, int, minimum=-ct.EXTENDED_POSITION_RANGE, maximum=ct.EXTENDED_POSITION_RANGE,
+                        unit="ticks", error=ConfigError)
 
 
 def from_dict(data: dict, source: str = "config") -> DriverConfig:
@@ -129,7 +142,7 @@ def from_dict(data: dict, source: str = "config") -> DriverConfig:
                 raise ConfigError(f"{key}: must be a non-empty string, got {value!r}")
             values[attr] = value
         else:
-            values[attr] = _number(key, value, kind)
+            values[attr] = _number(key, value)
     cfg_winches = data["winches"]
     if not isinstance(cfg_winches, list) or not cfg_winches:
         raise ConfigError("winches: must be a non-empty list of {id, zero_offset, direction}")
@@ -138,15 +151,11 @@ def from_dict(data: dict, source: str = "config") -> DriverConfig:
         where = f"winches[{k}]"
         if not isinstance(w, dict) or set(w) != {"id", "zero_offset", "direction"}:
             raise ConfigError(f"{where}: must have exactly the keys id, zero_offset, direction; got {w!r}")
-        servo_id = _number(f"{where}.id", w["id"], int)
-        zero = _number(f"{where}.zero_offset", w["zero_offset"], int)
-        direction = _number(f"{where}.direction", w["direction"], int)
-        if not 0 <= servo_id <= 252:
-            raise ConfigError(f"{where}.id: must be a servo ID 0..252, got {servo_id}")
+        servo_id = check_number(f"{where}.id", w["id"], int, minimum=0, maximum=252, error=ConfigError)
+        zero = _zero_offset(f"{where}.zero_offset", w["zero_offset"])
+        direction = check_number(f"{where}.direction", w["direction"], int, error=ConfigError)
         if direction not in (1, -1):
             raise ConfigError(f"{where}.direction: must be 1 or -1, got {direction}")
-        if abs(zero) > ct.EXTENDED_POSITION_RANGE:
-            raise ConfigError(f"{where}.zero_offset: must be within +-{ct.EXTENDED_POSITION_RANGE} ticks, got {zero}")
         winches.append(WinchConfig(servo_id, zero, direction))
     ids = [w.servo_id for w in winches]
     if len(set(ids)) != len(ids):
@@ -157,26 +166,25 @@ def from_dict(data: dict, source: str = "config") -> DriverConfig:
 
 
 def _check(c: DriverConfig):
+    # also for a config with the node's overrides, which from_dict did not see
+    for key, (attr, kind) in _FIELDS.items():
+        if kind is not str:
+            _number(key, getattr(c, attr))
     if c.baudrate not in ct.BAUD_RATES.values():
         raise ConfigError(f"baudrate: must be one of {sorted(ct.BAUD_RATES.values())}, got {c.baudrate}")
     if c.model not in ct.MODELS:
         raise ConfigError(f"model: unknown servo model {c.model!r}; known: {sorted(ct.MODELS)}")
+    # rules beyond a range: the servo takes 2 µs steps, and the profile and current limits are
+    # bounds of the servo's registers, in its units
     rules = [
-        ("rate_hz", 0 < c.rate_hz <= 1000, "must be in (0, 1000] Hz"),
-        ("usb_latency_timer_ms", 0 < c.usb_latency_timer_ms <= 255, "must be in (0, 255] ms"),
-        ("return_delay_time_us", 0 <= c.return_delay_time_us <= 508 and c.return_delay_time_us % 2 == 0,
-         "must be an even number of µs in 0..508"),
+        ("return_delay_time_us", c.return_delay_time_us % 2 == 0, "must be an even number of µs in 0..508"),
         ("profile_velocity_rad_s", 0 < ct.rad_s_to_velocity_units(c.profile_velocity) <= 1023,
          "must be > 0 and at most the servo's Velocity Limit range (1023 x 0.229 rpm = 24.5 rad/s)"),
         ("profile_acceleration_rad_s2", 0 < ct.rad_s2_to_acceleration_units(c.profile_acceleration) <= 32767,
          "must be > 0 and at most 32767 x 214.577 rev/min^2"),
         ("current_limit_a", 0 < c.current_limit <= 1193 * ct.model_spec(c.model).current_unit_a,
          "must be > 0 and at most 1193 x 2.69 mA = 3.21 A"),
-        ("overload_current_a", 0 < c.overload_current, "must be > 0"),
-        ("command_timeout_s", 0 < c.command_timeout, "must be > 0"),
         ("on_shutdown", c.on_shutdown in ("hold", "disable"), "must be 'hold' or 'disable'"),
-        ("offline_after_failures", c.offline_after_failures >= 1, "must be >= 1"),
-        ("reconnect_period_s", c.reconnect_period > 0, "must be > 0"),
         ("fast_sync_read", c.fast_sync_read in ("auto", "on", "off"), "must be 'auto', 'on' or 'off'"),
     ]
     for key, ok, rule in rules:
@@ -284,10 +292,6 @@ def load_homed(config_path: str | Path) -> tuple[DriverConfig, Path | None]:
     if ids != cfg.ids:
         raise ConfigError(f"homing file {path}: winches: servo IDs {ids} differ from the config's {cfg.ids} "
                           f"({config_path}); home again or delete the file")
-    zeros = [_number(f"homing file {path}: winches[{k}].zero_offset", w["zero_offset"], int)
+    zeros = [_zero_offset(f"homing file {path}: winches[{k}].zero_offset", w["zero_offset"])
              for k, w in enumerate(winches)]
-    for k, z in enumerate(zeros):
-        if abs(z) > ct.EXTENDED_POSITION_RANGE:
-            raise ConfigError(f"homing file {path}: winches[{k}].zero_offset: must be within "
-                              f"+-{ct.EXTENDED_POSITION_RANGE} ticks, got {z}")
     return cfg.with_zero_offsets(zeros), path

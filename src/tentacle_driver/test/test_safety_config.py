@@ -65,7 +65,7 @@ def test_rig_config_loads():
     ("model", "AX-12", "model: unknown servo model"),
     ("on_shutdown", "explode", "on_shutdown: must be 'hold' or 'disable'"),
     ("return_delay_time_us", 3, "return_delay_time_us: must be an even"),
-    ("rate_hz", "fast", "rate_hz: must be a number"),
+    ("rate_hz", "fast", r"rate_hz: must be a finite number > 0 and <= 1000 \(Hz\), got 'fast'"),
     ("winches", [{"id": 1, "zero_offset": 0, "direction": 2}], r"winches\[0\].direction: must be 1 or -1"),
     ("winches", [{"id": 1, "zero_offset": 0, "direction": 1}] * 2, "servo IDs must be distinct"),
 ])

@@ -21,13 +21,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 from tentacle_model import DesignError, TendonDesign, end_effector, solve
+from tentacle_model.checks import check_number
 from tentacle_model.paths import (POLICIES, POLICY_FILE, POLICY_FORMAT, POLICY_WEIGHTS_FILE, InputNotFoundError,
                                   input_candidates, resolve_input)
 
@@ -72,11 +72,8 @@ def _field(meta: dict, dotted: str, source: Path):
     return node
 
 
-def _number(meta, dotted, source, rule=lambda v: True, what="a finite number") -> float:
-    v = _field(meta, dotted, source)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not rule(v):
-        raise ArtifactError(f"{source}: field {dotted} must be {what}, got {v!r}")
-    return float(v)
+def _number(meta, dotted, source, kind=float, **rule):
+    return check_number(f"{source}: field {dotted}", _field(meta, dotted, source), kind, error=ArtifactError, **rule)
 
 
 class PolicyArtifact:
@@ -121,7 +118,7 @@ class PolicyArtifact:
         if _field(meta, "action.size", src) != m:
             raise ArtifactError(f"{src}: field action.size must be {m} (the design's winches), "
                                 f"got {meta['action']['size']!r}")
-        self.max_step = _number(meta, "action.max_step_rad", src, lambda v: v > 0, "a finite number > 0 (rad)")
+        self.max_step = _number(meta, "action.max_step_rad", src, positive=True, unit="rad")
         limits = np.asarray(_field(meta, "action.winch_limits_rad", src), dtype=float)
         if limits.shape != (m, 2) or not np.all(np.isfinite(limits)) or not np.all(limits[:, 0] < limits[:, 1]):
             raise ArtifactError(f"{src}: field action.winch_limits_rad must be {m} finite [lower < upper] pairs, "
@@ -129,8 +126,7 @@ class PolicyArtifact:
         # The design's own limits bound every command too: never more than the hardware allows.
         self.winch_limits = np.stack([np.maximum(limits[:, 0], self.design.winch_limits[:, 0]),
                                       np.minimum(limits[:, 1], self.design.winch_limits[:, 1])], -1)
-        self.horizon = int(_number(meta, "distance.horizon", src, lambda v: v >= 1 and v == int(v),
-                                   "an integer >= 1 (control steps)"))
+        self.horizon = _number(meta, "distance.horizon", src, int, minimum=1, unit="control steps")
         start = np.asarray(_field(meta, "start_state.winch_angles_rad", src), dtype=float)
         if start.shape != (m,) or not np.all(np.isfinite(start)):
             raise ArtifactError(f"{src}: field start_state.winch_angles_rad must be {m} finite angles, got {start.tolist()}")
@@ -142,7 +138,7 @@ class PolicyArtifact:
         if region is not None:
             centre = self._point(_field(meta, "goal_region_base_frame_m.center", src),
                                  "goal_region_base_frame_m.center", src)
-            radius = _number(meta, "goal_region_base_frame_m.radius", src, lambda v: v >= 0, "a radius >= 0 (m)")
+            radius = _number(meta, "goal_region_base_frame_m.radius", src, minimum=0, unit="m")
             self.goal_region = (centre, radius)
         if (self.goal is None) == (self.goal_region is None) or self.multi_goal != (self.goal_region is not None):
             raise ArtifactError(f"{src}: fields goal_base_frame_m / goal_region_base_frame_m: a single-goal policy "
@@ -150,7 +146,7 @@ class PolicyArtifact:
                                 f"observed")
         goals = meta.get("evaluation_goals_m")
         self.evaluation_goals = None if goals is None else self._points(goals, "evaluation_goals_m", src)
-        self.success_radius = _number(meta, "distance.success_radius_m", src, lambda v: v > 0, "a radius > 0 (m)")
+        self.success_radius = _number(meta, "distance.success_radius_m", src, positive=True, unit="m")
         self.policy_digest = policy_digest
         self.policy_id = f"{self.name}@{policy_digest[:12]}"
 

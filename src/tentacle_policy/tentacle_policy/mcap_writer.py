@@ -38,6 +38,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from tentacle_interfaces.contract import QoS
+from tentacle_model.checks import check_number
 from tentacle_policy import ros2msg
 
 PROFILE = "ros2"
@@ -89,10 +90,8 @@ class BagWriter:
 
     def __init__(self, path: str | Path, *, chunk_size: int = 1 << 20, flush_period: float = 1.0,
                  find_msg_file=None):
-        if chunk_size < 1:
-            raise ValueError(f"chunk_size: must be >= 1 byte, got {chunk_size}")
-        if not flush_period > 0:
-            raise ValueError(f"flush_period: must be > 0 s, got {flush_period}")
+        check_number("chunk_size", chunk_size, int, minimum=1, unit="bytes")
+        check_number("flush_period", flush_period, positive=True, unit="s")
         self.path = Path(path)
         self._find = find_msg_file or ros2msg._ament_msg_file
         self._stream = open(self.path, "xb")  # "x": fail rather than overwrite a recording
@@ -202,8 +201,7 @@ class QueuedBagWriter:
 
     def __init__(self, bag: BagWriter, max_queue_bytes: int = 256 << 20,
                  warn: Callable[[str], None] = print):
-        if max_queue_bytes < 1:
-            raise ValueError(f"max_queue_bytes: must be >= 1, got {max_queue_bytes}")
+        check_number("max_queue_bytes", max_queue_bytes, int, minimum=1, unit="bytes")
         self.bag = bag
         self.max_queue_bytes = max_queue_bytes
         self.warn = warn

@@ -36,6 +36,7 @@ from collections import deque
 
 import numpy as np
 from tentacle_interfaces.contract import OUTCOME_ABORTED, OUTCOME_NAMES, OUTCOME_REACHED, OUTCOME_TIMEOUT
+from tentacle_model.checks import check_number
 
 from .artifact import PolicyArtifact
 
@@ -67,11 +68,9 @@ class StepTiming:
 
     def check(self) -> None:
         for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
-                    or (v == 0 and f.name != "step_period_s"):
-                raise ValueError(f"{f.name}: must be a finite number {'>= 0' if f.name == 'step_period_s' else '> 0'}"
-                                 f", got {v!r}")
+            # step_period_s 0: a step ends when the chain has settled, not on a clock
+            check_number(f.name, getattr(self, f.name), minimum=0 if f.name == "step_period_s" else None,
+                         positive=f.name != "step_period_s", unit="s" if f.name.endswith("_s") else "rad")
 
 
 class Settle:

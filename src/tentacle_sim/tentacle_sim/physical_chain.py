@@ -132,7 +132,7 @@ from pathlib import Path
 import numpy as np
 
 from tentacle_model import DesignError, TendonDesign, solve
-from tentacle_model.checks import check_number
+from tentacle_model.checks import check_number, number_fits, number_rule
 from tentacle_model.paths import DESIGNS, resolve_inputs
 from tentacle_model.yamlfile import read_yaml
 
@@ -146,22 +146,17 @@ class NonIdealityError(ValueError):
 
 # -- configuration ---------------------------------------------------------------------------
 
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(float(value))
+_BOUNDS = {">=0": dict(minimum=0), ">0": dict(positive=True)}  # a RULES entry -> check_number's bounds
 
 
 def _check_value(where: str, value, rule: str, allow_list: bool):
-    """A finite number (or a non-empty list of them) obeying ``rule`` ('>=0' or '>0')."""
-    values = value if (allow_list and isinstance(value, (list, tuple))) else [value]
-    if allow_list and isinstance(value, (list, tuple)) and not value:
-        raise NonIdealityError(f"{where}: must be a number or a non-empty list of numbers, got []")
-    for v in values:
-        if not _is_number(v):
-            kind = "a finite number" + (" or a list of finite numbers" if allow_list else "")
-            raise NonIdealityError(f"{where}: must be {kind}, got {value!r}")
-        if (rule == ">0" and not v > 0) or (rule == ">=0" and not v >= 0):
-            raise NonIdealityError(f"{where}: every value must be {rule.replace('>=', '>= ').replace('>0', '> 0')}, "
-                                   f"got {value!r}")
+    """A finite number (or, with ``allow_list``, a non-empty list of them) obeying ``rule`` ('>=0' or '>0')."""
+    bounds = _BOUNDS[rule]
+    if not allow_list:
+        return check_number(where, value, error=NonIdealityError, **bounds)
+    values = value if isinstance(value, (list, tuple)) else [value]
+    if not values or not all(number_fits(v, **bounds) for v in values):
+        raise NonIdealityError(f"{where}: must be {number_rule(**bounds)} or a non-empty list of them, got {value!r}")
     return tuple(float(v) for v in value) if isinstance(value, (list, tuple)) else float(value)
 
 
@@ -332,8 +327,7 @@ def sample_build(design: TendonDesign, radius_tol: float = 1e-4, length_tol: flo
     """
     for name, tol in (("radius_tol", radius_tol), ("length_tol", length_tol),
                       ("pre_elongation_tol", pre_elongation_tol)):
-        if not (_is_number(tol) and tol >= 0):
-            raise ValueError(f"{name}: must be a finite number >= 0 (m), got {tol!r}")
+        check_number(name, tol, minimum=0, unit="m")
     rng = np.random.default_rng(check_number("seed", seed, int, minimum=0))
     m, n = design.num_winches, design.num_joints
 

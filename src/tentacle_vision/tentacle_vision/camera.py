@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from tentacle_model.checks import check_number
 from tentacle_model.yamlfile import read_yaml_mapping
 
 
@@ -39,9 +40,7 @@ class CameraModel:
 
     def __post_init__(self):
         for field in ("width", "height"):
-            value = getattr(self, field)
-            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value <= 0:
-                raise CameraError(f"image_{field}: must be a positive integer (px), got {value!r}")
+            check_number(f"image_{field}", getattr(self, field), int, positive=True, unit="px", error=CameraError)
         k = np.asarray(self.camera_matrix, dtype=np.float64)
         if k.shape != (3, 3) or not np.all(np.isfinite(k)):
             raise CameraError(f"camera_matrix: must be a finite 3x3 matrix, got shape {k.shape}")

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from tentacle_model.checks import check_number, number_fits, number_rule
 from tentacle_model.yamlfile import read_yaml_mapping
 
 
@@ -77,9 +78,7 @@ class Checks:
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
-                raise LayoutError(f"checks.{f.name}: must be a positive number, got {v!r}")
+            check_number(f"checks.{f.name}", getattr(self, f.name), positive=True, error=LayoutError)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -106,12 +105,13 @@ class TagLayout:
 
     def __post_init__(self):
         size = _dictionary_size(self.dictionary)
-        if not isinstance(self.tag_size, (int, float)) or not np.isfinite(self.tag_size) or self.tag_size <= 0:
-            raise LayoutError(f"tag_size: must be a positive side length in m, got {self.tag_size!r}")
+        check_number("tag_size", self.tag_size, positive=True, unit="m", error=LayoutError)
         ids = (self.base_tag_id, *self.link_tag_ids)
         for i in ids:
-            if not isinstance(i, (int, np.integer)) or isinstance(i, bool) or not 0 <= i < size:
-                raise LayoutError(f"tag ids: each must be an integer in [0, {size}) for {self.dictionary}, got {i!r}")
+            # not check_number: the message names the dictionary the bound comes from
+            if not number_fits(i, int, minimum=0, maximum=size - 1):
+                raise LayoutError(f"tag ids: each must be {number_rule(int, minimum=0, maximum=size - 1)} "
+                                  f"for {self.dictionary}, got {i!r}")
         if len(set(ids)) != len(ids):
             raise LayoutError(f"tag ids: must be distinct, got base {self.base_tag_id} and links {list(self.link_tag_ids)}")
         if not self.link_tag_ids:

@@ -32,7 +32,7 @@ def test_shipped_camera_info_reads():
 @pytest.mark.parametrize("change, message", [
     (lambda d: d.pop("camera_matrix"), "missing field camera_matrix"),
     (lambda d: d["camera_matrix"].update(data=[1, 2, 3]), "camera_matrix.data must have 9 values"),
-    (lambda d: d.update(image_width=-5), "image_width: must be a positive integer"),
+    (lambda d: d.update(image_width=-5), r"image_width: must be an integer > 0 \(px\), got -5"),
     (lambda d: d["camera_matrix"].update(data=[-600, 0, 320, 0, 600, 240, 0, 0, 1]), "fx, fy > 0"),
     (lambda d: d.update(distortion_model="equidistant"), "distortion_model"),
 ])
@@ -52,11 +52,12 @@ def tag_map(tmp_path, **changes):
 
 @pytest.mark.parametrize("changes, message", [
     ({"dictionary": "DICT_NOPE"}, "dictionary: 'DICT_NOPE' is not"),
-    ({"tag_size": 0}, "tag_size: must be a positive"),
+    ({"tag_size": 0}, r"tag_size: must be a finite number > 0 \(m\), got 0"),
     ({"base_tag": {"id": 1, "pose": [0, 0, 0]}}, "tag ids: must be distinct"),
-    ({"base_tag": {"id": 600, "pose": [0, 0, 0]}}, r"tag ids: each must be an integer in \[0, 587\)"),
+    ({"base_tag": {"id": 600, "pose": [0, 0, 0]}},
+     "tag ids: each must be an integer >= 0 and <= 586 for DICT_APRILTAG_36h11, got 600"),
     ({"link_tags": [{"id": 1, "pose": [0.06, 0]}]}, r"link_tags\[0\].pose: must be 3 finite numbers"),
-    ({"checks": {"max_tilt": -1}}, "checks.max_tilt: must be a positive number"),
+    ({"checks": {"max_tilt": -1}}, "checks.max_tilt: must be a finite number > 0, got -1"),
 ])
 def test_bad_tag_map_names_the_field(tmp_path, changes, message):
     with pytest.raises(LayoutError, match=message):
@@ -150,7 +151,7 @@ def test_camera_file_with_wrong_types_names_the_file(tmp_path, mutate):
 def test_tag_map_and_calibration_errors_name_the_file(tmp_path):
     with pytest.raises(LayoutError) as info:
         TagLayout.from_yaml(tag_map(tmp_path, tag_size=-1))
-    assert str(info.value).startswith(f"tag map {tmp_path / 't.yaml'}: tag_size: must be a positive")
+    assert str(info.value).startswith(f"tag map {tmp_path / 't.yaml'}: tag_size: must be a finite number > 0 (m)")
     bad = yaml.safe_load((CONFIG / "tag_calibration.yaml").read_text())
     bad["joint_offsets"] = [float("nan")] * 3
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(bad))
