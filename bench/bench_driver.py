@@ -29,6 +29,7 @@ import numpy as np
 
 from tentacle_driver import config as driver_config
 from tentacle_driver.driver_core import ControlLoop, DriverCore
+from tentacle_model.paths import DEFAULT_DRIVER
 
 REPO = Path(__file__).resolve().parents[1]
 EMULATOR = """
@@ -53,7 +54,7 @@ def run(baud: int, seconds: float) -> dict:
                                stdout=subprocess.PIPE, text=True)
         try:
             assert emu.stdout.readline().strip() == "ready"
-            cfg = driver_config.load(REPO / "config/driver/xm430_rig.yaml")
+            cfg = driver_config.load(REPO / DEFAULT_DRIVER)
             cfg = driver_config.dataclasses.replace(cfg, port=link, baudrate=baud, command_timeout=5.0)
             core = DriverCore(cfg, [[-6.0, 6.0], [-6.0, 6.0]])
             core.open()

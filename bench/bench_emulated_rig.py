@@ -93,12 +93,12 @@ def frame_costs(frames: int = 50) -> tuple[float, float]:
     from tentacle_vision.estimator import estimator_from_files
     from tentacle_sim.renderer import Renderer, scene_from_files
 
-    cfg = ROOT / "config"
-    design = cfg / "designs" / "paper_initial.yaml"
-    scene = scene_from_files(cfg / "vision" / "camera_info.yaml", cfg / "vision" / "tags.yaml", design)
+    from tentacle_model.paths import DEFAULT_CAMERA_INFO, DEFAULT_DESIGN, DEFAULT_TAG_CALIBRATION, DEFAULT_TAGS
+
+    design = ROOT / DEFAULT_DESIGN
+    scene = scene_from_files(ROOT / DEFAULT_CAMERA_INFO, ROOT / DEFAULT_TAGS, design)
     renderer = Renderer(scene)
-    est = estimator_from_files(scene.camera, cfg / "vision" / "tags.yaml", cfg / "vision" / "tag_calibration.yaml",
-                               design)
+    est = estimator_from_files(scene.camera, ROOT / DEFAULT_TAGS, ROOT / DEFAULT_TAG_CALIBRATION, design)
     rng = np.random.default_rng(0)
     r_t, e_t = [], []
     for i in range(frames):

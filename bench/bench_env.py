@@ -20,6 +20,7 @@ from pathlib import Path
 import torch
 
 from tentacle_model import TendonDesign
+from tentacle_model.paths import DEFAULT_DESIGN
 from tentacle_codesign import DesignSpace, ReachConfig, TentacleReachEnv, paper_goal_to_base
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,7 +48,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
 
-    design = TendonDesign.from_yaml(ROOT / "config" / "designs" / "paper_initial.yaml")
+    design = TendonDesign.from_yaml(ROOT / DEFAULT_DESIGN)
     config = ReachConfig(goal=paper_goal_to_base(0.13, 0.3), horizon=50)
     space = DesignSpace(design)
     print(f"torch {torch.__version__}, {platform.processor() or platform.machine()}, "

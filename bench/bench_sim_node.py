@@ -38,12 +38,12 @@ from sensor_msgs.msg import JointState
 
 from tentacle_interfaces import contract
 from tentacle_model import TendonDesign, solve
-from tentacle_model.names import joint_names
+from tentacle_model.paths import DEFAULT_DESIGN
 from tentacle_ros.convert import winch_command
 from tentacle_model.sampling import random_commands
 
 ROOT = Path(__file__).resolve().parents[1]
-DESIGN = ROOT / "config" / "designs" / "paper_initial.yaml"
+DESIGN = ROOT / DEFAULT_DESIGN
 NS = "/tentacle"
 TICK = os.sysconf("SC_CLK_TCK")
 

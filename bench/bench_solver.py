@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from tentacle_model import TendonDesign, solve, solve_arrays
+from tentacle_model.paths import DEFAULT_DESIGN
 from tentacle_model.baseline import solve_slsqp_convex, solve_slsqp_literal
 from tentacle_model.reference import enumerate_minimiser, kkt_residual
 from tentacle_model.sampling import random_commands, random_design
@@ -106,7 +107,7 @@ def bench_size(rng, m, n, count, slsqp_count, single_count):
 
 
 def bench_shared(count):
-    design = TendonDesign.from_yaml(ROOT / "config" / "designs" / "paper_initial.yaml")
+    design = TendonDesign.from_yaml(ROOT / DEFAULT_DESIGN)
     commands = random_commands(np.random.default_rng(1), design, count)
     t, res = best_time(lambda: solve(design, commands))
     print(f"\n### Paper initial design, one design shared by {count:,} commands\n")

@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from tentacle_model import TendonDesign, end_effector
+from tentacle_model.paths import DEFAULT_DESIGN, DEFAULT_TAG_CALIBRATION, DEFAULT_TAGS
 from tentacle_vision import geometry as g
 from tentacle_vision.estimator import JointEstimator
 from tentacle_vision.layout import TagCalibration, TagLayout
@@ -55,9 +56,9 @@ def main(argv=None):
     parser.add_argument("--frames", type=int, default=300)
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
-    design = TendonDesign.from_yaml(ROOT / "config/designs/paper_initial.yaml")
-    layout = TagLayout.from_yaml(ROOT / "config/vision/tags.yaml")
-    cal = TagCalibration.from_yaml(ROOT / "config/vision/tag_calibration.yaml")
+    design = TendonDesign.from_yaml(ROOT / DEFAULT_DESIGN)
+    layout = TagLayout.from_yaml(ROOT / DEFAULT_TAGS)
+    cal = TagCalibration.from_yaml(ROOT / DEFAULT_TAG_CALIBRATION)
     scene = Scene(default_camera(), layout, np.asarray(design.link_lengths))
     renderer = Renderer(scene)
     rng = np.random.default_rng(2024)

@@ -3,7 +3,6 @@ import math
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from tentacle_driver import config as driver_config

@@ -264,7 +264,7 @@ def test_autostart_without_a_port_exits_1_naming_it(rig):
     r.start_driver(wait=False)
     r.ros.wait_for(lambda: not r.driver.alive(), 30, "driver_node without its port exiting")
     assert r.driver.proc.returncode == 1
-    assert f"driver_node: configure failed at" in r.driver.output()
+    assert "driver_node: configure failed at" in r.driver.output()
     assert f"cannot open {r.link}" in r.driver.output()
 
 

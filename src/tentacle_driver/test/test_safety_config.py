@@ -3,7 +3,6 @@ import math
 import shutil
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from tentacle_driver import config, safety

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .yamlfile import yaml_error_text
+from .yamlfile import read_yaml
 
 FIELDS = (
     "flexion_radii",
@@ -192,13 +192,7 @@ class TendonDesign:
         Raises OSError (no such file, unreadable) or DesignError naming the file: not UTF-8,
         not valid YAML (one line: the problem and where), or an invalid design.
         """
-        try:
-            with open(path, encoding="utf-8") as fh:
-                data = yaml.safe_load(fh)
-        except UnicodeDecodeError as exc:
-            raise DesignError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
-        except yaml.YAMLError as exc:
-            raise DesignError(f"{path}: {yaml_error_text(exc)}") from None
+        data = read_yaml(path, error=DesignError, os_error=True)
         if isinstance(data, dict):
             data = {k: v for k, v in data.items() if k != "meta"}
         try:

@@ -37,16 +37,20 @@ def _where(path: Path, what: str) -> str:
     return f"{what} {path}" if what else str(path)
 
 
-def read_yaml(path: str | Path, what: str = "", error: type[Exception] = YamlFileError):
+def read_yaml(path: str | Path, what: str = "", error: type[Exception] = YamlFileError, os_error: bool = False):
     """The parsed YAML of the file ``path`` (None for an empty file).
 
     Raises ``error`` with one line naming ``what``, the path and the problem (module
-    docstring) when the file cannot be read, is not UTF-8 text or is not valid YAML.
+    docstring) when the file cannot be read, is not UTF-8 text or is not valid YAML;
+    ``os_error``: a file that cannot be read raises the OSError itself (for readers whose
+    callers tell a missing file from a bad one, as TendonDesign.from_yaml's do).
     """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
+        if os_error:
+            raise
         raise error(f"{_where(path, what)}: cannot read ({exc.strerror or exc})") from None
     except UnicodeDecodeError as exc:
         raise error(f"{_where(path, what)}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None

@@ -45,7 +45,6 @@ from __future__ import annotations
 import os
 import sys
 
-import rclpy
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
