@@ -1,6 +1,8 @@
 """The one ``main()`` of every node in this workspace: init, spin, stop cleanly.
 
-Ctrl-C (SIGINT) and SIGTERM end the node with exit code 0; a configuration error (one of
+Ctrl-C (SIGINT) and SIGTERM end the node with exit code 0 (one that has not stopped
+:data:`STOP_GRACE_S` after the signal, its ``close()`` not counted, is ended with exit code 1
+and its threads' stacks on stderr); a configuration error (one of
 ``config_errors``, e.g. a bad parameter) is printed as one line naming it and gives exit
 code 1. A node's optional ``close()`` runs before it is destroyed (to park motors, close
 ports and files). Imports rclpy: only node modules use this.
@@ -10,9 +12,12 @@ Also the nodes' last line of defence before publishing a state: :func:`all_finit
 """
 from __future__ import annotations
 
+import faulthandler
 import math
+import os
 import signal
 import sys
+import threading
 import time
 
 import rclpy
@@ -41,11 +46,36 @@ class DropLog:
             self.logger.error(f"{topic}: not published, {why} ({self.dropped[topic]} dropped so far)")
 
 
+STOP_GRACE_S = 10.0  # s a node may take to stop after a signal, its own close() not counted
+
+
 class _StopSignals(list):
     """The stop signals this process received, in order; ``armed``: a SIGINT raises
-    KeyboardInterrupt (not while the node is being made: see :func:`spin_node`)."""
+    KeyboardInterrupt (not while the node is being made: see :func:`spin_node`); ``closing``:
+    the node's close() is running (the stop watchdog waits for it)."""
 
     armed = False
+    closing = False
+    watchdog: threading.Thread | None = None
+
+    def append(self, signum) -> None:
+        super().append(signum)
+        if self.watchdog is None:
+            self.watchdog = threading.Thread(target=self._watch, name="stop-watchdog", daemon=True)
+            self.watchdog.start()
+
+    def _watch(self) -> None:
+        """A node that has not stopped STOP_GRACE_S after the signal (its close() excepted: a
+        recorder finishing a large bag takes what it takes) is ended here, its threads' stacks
+        printed first: a stop that hangs (a spin that missed the shutdown, a middleware that
+        does not let go) must end the process and say where it hung, not leave it running."""
+        deadline = time.monotonic() + STOP_GRACE_S
+        while time.monotonic() < deadline or self.closing:
+            time.sleep(0.1)
+        print(f"node_main: not stopped {STOP_GRACE_S:g} s after {signal.Signals(self[0]).name}; the stacks of its "
+              "threads follow, then it exits 1", file=sys.stderr, flush=True)
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        os._exit(1)
 
 
 def _note_stop_signals() -> _StopSignals:
@@ -99,7 +129,11 @@ def spin_node(make_node, name: str, config_errors=(ValueError,), args=None) -> i
         if node is not None:
             close = getattr(node, "close", None)
             if close is not None:
-                close()
+                stopping.closing = True
+                try:
+                    close()
+                finally:
+                    stopping.closing = False
             node.destroy_node()
         rclpy.try_shutdown()
     return code
