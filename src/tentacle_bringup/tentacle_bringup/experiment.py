@@ -37,7 +37,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tentacle_interfaces.contract import OUTCOME_NAMES, OUTCOME_REACHED, OUTCOME_TIMEOUT
+from tentacle_interfaces.contract import OUTCOME_NAMES, is_result
 from tentacle_model.paths import (DEFAULT_CAMERA_INFO, DEFAULT_PHYSICAL_CHAIN, EMULATION, TAG_CALIBRATION_FILE, VISION,
                                   InputNotFoundError, resolve_input, user_output_dir)
 from tentacle_policy.artifact import ArtifactError, PolicyArtifact
@@ -47,11 +47,6 @@ from .runner import GraphRunner, RunnerError
 
 EXCITATION_TIMEOUT_S = 600.0
 MAX_RERUNS = 3  # re-runs of aborted episodes per mode: more means the rig is not ready; say so
-
-
-def is_complete(end) -> bool:
-    """An Episode END that is a result: reached or timeout, with every step sent."""
-    return end.outcome in (OUTCOME_REACHED, OUTCOME_TIMEOUT) and end.steps == end.horizon
 
 
 def describe_end(end) -> str:
@@ -266,7 +261,7 @@ def run_mode(client: EpisodeClient, kind: str, args, alive, t0: float) -> str:
         first = client.start(kind == "closed", n, alive, excitation=kind == "excitation")
         for i in range(n):
             end = client.wait_end(first + i, alive, timeout=args.episode_timeout)
-            ok = is_complete(end)
+            ok = is_result(end.outcome, end.steps, end.horizon)
             done += ok
             if not ok:
                 reasons[end.reason or "no reason given"] = reasons.get(end.reason or "no reason given", 0) + 1

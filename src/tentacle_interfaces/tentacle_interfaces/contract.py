@@ -119,6 +119,12 @@ OUTCOME_NAMES = {OUTCOME_NONE: "none", OUTCOME_REACHED: "reached", OUTCOME_TIMEO
                  OUTCOME_ABORTED: "aborted"}
 OUTCOME_VALUES = {name: value for value, name in OUTCOME_NAMES.items()}
 
+
+def is_result(outcome: int, steps: int, horizon: int) -> bool:
+    """Whether an episode END is a result: reached or timeout, with every step sent
+    (``horizon`` < 0: not recorded, as in bags from before the field)."""
+    return outcome in (OUTCOME_REACHED, OUTCOME_TIMEOUT) and (horizon < 0 or steps == horizon)
+
 # What the recorder takes by default: the contract's topics but the camera streams.
 # TF is left out too: every state it shows is in joint_states and the design (replay recomputes it).
 RECORDED_BY_DEFAULT = tuple(n for n in TOPICS

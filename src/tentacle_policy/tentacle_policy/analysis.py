@@ -42,8 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tentacle_interfaces.contract import (EVENT_END, EVENT_START, OUTCOME_NAMES, OUTCOME_REACHED,
-                                          OUTCOME_TIMEOUT)
+from tentacle_interfaces.contract import EVENT_END, EVENT_START, OUTCOME_NAMES, OUTCOME_VALUES, is_result
 from tentacle_model import TendonDesign, end_effector, solve
 from tentacle_model.commands import clamp_to_limits
 from tentacle_policy.excitation import EXCITATION_NAME
@@ -57,7 +56,6 @@ TABLE1_COLUMNS = ("policy", "mode", "n", "mean_mm", "std_mm", "median_mm", "max_
 TABLE2_COLUMNS = ("policy", "mode", "kind", "n", "joint_error_rad", "end_effector_error_mm")
 EPISODE_COLUMNS = ("bag", "episode_id", "policy", "mode", "goal_x_m", "goal_y_m", "final_distance_mm",
                    "outcome", "complete", "reason", "steps", "horizon", "duration_s")
-RESULTS = (OUTCOME_NAMES[OUTCOME_REACHED], OUTCOME_NAMES[OUTCOME_TIMEOUT])  # the outcomes of a complete episode
 KINDS = ("measured_winch", "same_commands")
 
 LAG_MAX_S = 1.0  # s, the longest command -> camera delay looked for
@@ -100,15 +98,21 @@ class Episode:
     @property
     def complete(self) -> bool:
         """A result: ended reached or timeout, every step sent (see the module docstring)."""
-        return self.ended and self.outcome in RESULTS and (self.horizon < 0 or self.steps_sent == self.horizon)
+        return self.ended and is_result(OUTCOME_VALUES.get(self.outcome, -1), self.steps_sent, self.horizon)
 
     @property
     def why_left_out(self) -> str:
         if not self.ended:
             return "no END (the policy node stopped or the recording was cut)"
-        if self.outcome not in RESULTS:
+        if not is_result(OUTCOME_VALUES.get(self.outcome, -1), self.horizon, self.horizon):
             return self.reason or self.outcome
         return f"{self.steps_sent} of {self.horizon} steps sent"
+
+    @property
+    def reason_text(self) -> str:
+        """What episodes.csv and the report say of why it ended: the published reason, or for
+        an episode that is no result and published none, why it was left out."""
+        return (self.reason or self.why_left_out) if not self.complete else self.reason
 
     @property
     def duration_s(self) -> float:
@@ -334,8 +338,7 @@ def camera_table(episodes: list[Episode]) -> list[dict]:
 def episode_rows(episodes: list[Episode]) -> list[dict]:
     return [{"bag": ep.bag, "episode_id": ep.id, "policy": ep.policy, "mode": ep.mode,
              "goal_x_m": float(ep.goal[0]), "goal_y_m": float(ep.goal[1]),
-             "final_distance_mm": ep.final_distance_mm, "outcome": ep.outcome, "complete": ep.complete, "reason": ep.reason or ep.why_left_out
-             if not ep.complete else ep.reason, "steps": ep.steps_sent, "horizon": ep.horizon,
+             "final_distance_mm": ep.final_distance_mm, "outcome": ep.outcome, "complete": ep.complete, "reason": ep.reason_text, "steps": ep.steps_sent, "horizon": ep.horizon,
              "duration_s": ep.duration_s}
             for ep in episodes]
 

@@ -281,7 +281,7 @@ def write_report(result: dict, bags: list[BagData], episodes: list[Episode], out
                         "outcome", "reason", "duration (s)", "steps sent", "steps analysed"],
                        [[ep.bag, ep.id, ep.policy_id, ep.mode, f"({ep.goal[0]:.3f}, {ep.goal[1]:.3f})",
                          _fmt(ep.final_distance_mm, 2), _fmt(ep.published_distance_m * 1e3, 2) if ep.ended else "-",
-                         ep.outcome, (ep.reason or ep.why_left_out) if not ep.complete else ep.reason,
+                         ep.outcome, ep.reason_text,
                          _fmt(ep.duration_s, 2),
                          f"{ep.steps_sent} of {ep.horizon}" if ep.horizon >= 0 else "-", len(ep.steps)]
                         for ep in episodes])

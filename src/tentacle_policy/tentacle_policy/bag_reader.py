@@ -277,6 +277,9 @@ def _positions(path, topic, samples, names, origin, notes, kind, partial=False, 
     for log_time, msg in samples:
         pos = np.asarray(msg.position, dtype=np.float64)
         got = list(msg.name)
+        if not np.all(np.isfinite(pos)):  # the message's own values; a merged gap is not its fault
+            bad += 1
+            continue
         if got:
             known = set(got) <= set(names) if partial else sorted(got) == sorted(names)
             if not known or len(got) != len(pos) or len(set(got)) != len(got):
@@ -285,9 +288,6 @@ def _positions(path, topic, samples, names, origin, notes, kind, partial=False, 
             index = {n: i for i, n in enumerate(got)}
             pos = np.array([pos[index[n]] if n in index else last[k] for k, n in enumerate(names)])
         elif len(pos) != len(names):
-            bad += 1
-            continue
-        if not np.all(np.isfinite(pos[[n in got for n in names]] if got and partial else pos)):
             bad += 1
             continue
         last = pos

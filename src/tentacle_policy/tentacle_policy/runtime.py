@@ -168,7 +168,6 @@ class Episode:
         self.max_input_age_s, self.stale_timeout_s = max_input_age_s, stale_timeout_s
         self.episode_timeout_s, self.reach_tolerance_m = episode_timeout_s, reach_tolerance_m
         self.settle = Settle(timing)
-        self.plan, self.horizon = None, artifact.horizon
         self.step = -1  # -1: homing; 0..horizon-1: the step whose command is in force
         self.started_at = None
         self.stale_since = None
@@ -177,14 +176,14 @@ class Episode:
         self.last_command = artifact.start_winch_angles.copy()
         self.settle.restart(self.last_command, now)
         self._pending = Output(command=self.last_command.copy())
-        self._error = None
+        self.plan, self._error = None, None  # closed loop: no plan, each step asks the policy
         if plan is not None:
             self.plan = np.asarray(plan, dtype=np.float64)
         elif not closed_loop:
             try:  # the policy module runs here (its whole rollout on its model): it may fail in any way
                 self.plan = artifact.rollout_model(goal=self.goal)["commands"]
             except Exception as exc:  # noqa: BLE001 -- any error of the policy aborts, see the docstring
-                self.plan, self._error = None, _policy_error("its open-loop rollout", exc)
+                self._error = _policy_error("its open-loop rollout", exc)
         self.horizon = artifact.horizon if self.plan is None else len(self.plan)
 
     @property
