@@ -21,6 +21,7 @@ import threading
 import time
 
 import rclpy
+import rclpy.executors
 from rclpy.executors import ExternalShutdownException
 
 
@@ -47,6 +48,7 @@ class DropLog:
 
 
 STOP_GRACE_S = 10.0  # s a node may take to stop after a signal, its own close() not counted
+SPIN_SLICE_S = 0.2  # s: the longest one wait of the executor lasts, so a stop is seen within it
 
 
 class _StopSignals(list):
@@ -99,6 +101,25 @@ def _note_stop_signals() -> _StopSignals:
     return seen
 
 
+def _spin_until_stopped(node, stopping: _StopSignals) -> None:
+    """Spin ``node`` until a stop signal or shutdown, in waits of at most SPIN_SLICE_S.
+
+    Not ``rclpy.spin``: rclpy's signal handler wakes only the executors that exist when the
+    signal lands and shuts the context down without waking the rest, so a SIGTERM in the
+    moment between making the node and the executor's first wait left that wait blocked
+    for good (seen under a busy test suite: a node that ignored SIGTERM). Checking the
+    signal list after every bounded wait cannot miss it.
+    """
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while not stopping and rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_SLICE_S)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+
+
 def spin_node(make_node, name: str, config_errors=(ValueError,), args=None) -> int:
     """Run ``make_node()`` until shutdown; returns the process exit code."""
     stopping = _note_stop_signals()
@@ -110,8 +131,7 @@ def spin_node(make_node, name: str, config_errors=(ValueError,), args=None) -> i
         # runs (a half-made node, e.g. the emulator's pty link made, would be left behind).
         node = make_node()
         stopping.armed = True
-        if not stopping:
-            rclpy.spin(node)
+        _spin_until_stopped(node, stopping)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except config_errors as exc:
