@@ -13,6 +13,9 @@
   ros__parameters:
     config: config/driver/xm430_rig.yaml   # the servos it emulates (the driver uses the same file)
     physical_chain: ''         # '' = the ideal chain of design_file; else a physical-chain YAML
+/tentacle/driver_node:
+  ros__parameters:
+    require_homing: false      # the emulated servos sit at the config's zero offsets: nothing to home
 /tentacle/render_publisher:
   ros__parameters:
     max_rate: 30.0             # Hz, camera frame rate

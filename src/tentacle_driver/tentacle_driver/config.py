@@ -66,6 +66,9 @@ class DriverConfig:
     profile_acceleration: float
     current_limit: float
     overload_current: float
+    operating_mode: str
+    tension_limit: float
+    bus_watchdog: float
     command_timeout: float
     on_shutdown: str
     offline_after_failures: int
@@ -97,6 +100,8 @@ _FIELDS = {  # yaml key -> (attribute, type)
     "profile_velocity_rad_s": ("profile_velocity", float),
     "profile_acceleration_rad_s2": ("profile_acceleration", float),
     "current_limit_a": ("current_limit", float), "overload_current_a": ("overload_current", float),
+    "operating_mode": ("operating_mode", str), "tension_limit_n": ("tension_limit", float),
+    "bus_watchdog_s": ("bus_watchdog", float),
     "command_timeout_s": ("command_timeout", float), "on_shutdown": ("on_shutdown", str),
     "offline_after_failures": ("offline_after_failures", int),
     "reconnect_period_s": ("reconnect_period", float), "fast_sync_read": ("fast_sync_read", str),
@@ -111,6 +116,9 @@ _RANGES = {
     "return_delay_time_us": dict(minimum=0, maximum=508, unit="µs"),
     "profile_velocity_rad_s": dict(unit="rad/s"), "profile_acceleration_rad_s2": dict(unit="rad/s^2"),
     "current_limit_a": dict(unit="A"), "overload_current_a": dict(positive=True, unit="A"),
+    "tension_limit_n": dict(positive=True, unit="N"),
+    # Bus Watchdog(98) counts 20 ms units, 1..127; 0 leaves it off
+    "bus_watchdog_s": dict(minimum=0, maximum=127 * ct.BUS_WATCHDOG_UNIT_S, unit="s"),
     "command_timeout_s": dict(positive=True, unit="s"), "offline_after_failures": dict(minimum=1),
     "reconnect_period_s": dict(positive=True, unit="s"),
 }
@@ -184,12 +192,34 @@ def _check(c: DriverConfig):
          "must be > 0 and at most 32767 x 214.577 rev/min^2"),
         ("current_limit_a", 0 < c.current_limit <= 1193 * ct.model_spec(c.model).current_unit_a,
          "must be > 0 and at most 1193 x 2.69 mA = 3.21 A"),
+        ("operating_mode", c.operating_mode in ct.WINCH_MODES,
+         f"must be one of {sorted(ct.WINCH_MODES)}"),
+        ("bus_watchdog_s", c.bus_watchdog == 0 or c.bus_watchdog >= ct.BUS_WATCHDOG_UNIT_S,
+         "must be 0 (off) or at least 0.02 (one 20 ms unit of Bus Watchdog(98))"),
         ("on_shutdown", c.on_shutdown in ("hold", "disable"), "must be 'hold' or 'disable'"),
         ("fast_sync_read", c.fast_sync_read in ("auto", "on", "off"), "must be 'auto', 'on' or 'off'"),
     ]
     for key, ok, rule in rules:
         if not ok:
             raise ConfigError(f"{key}: {rule}, got {getattr(c, _FIELDS[key][0])!r}")
+
+
+def goal_current_a(c: DriverConfig, winch_radius: float) -> float:
+    """Goal Current(102) that caps a winch's tendon tension at ``tension_limit_n``, A.
+
+    τ = T_max R^A at the drum (``winch_radius`` R^A, m), so I = T_max R^A / k_t with the
+    model's torque constant k_t (N m/A; good to about 20 %, hence the software overload
+    rule below it). Raises ConfigError when that current is not between the software rule's
+    ``overload_current_a`` (which must act first) and ``current_limit_a`` (the register's bound).
+    """
+    spec = ct.model_spec(c.model)
+    current = c.tension_limit * winch_radius / spec.torque_constant_nm_per_a
+    if not c.overload_current <= current <= c.current_limit:
+        raise ConfigError(
+            f"tension_limit_n: {c.tension_limit:g} N on a {winch_radius * 1e3:g} mm winch needs a Goal Current of "
+            f"{current:.3f} A; the rule is overload_current_a ({c.overload_current:g} A) <= it <= current_limit_a "
+            f"({c.current_limit:g} A)")
+    return current
 
 
 def load(path: str | Path) -> DriverConfig:

@@ -25,6 +25,11 @@ EXTENDED_POSITION_RANGE = 1_048_575  # Goal Position in extended position mode: 
 OPERATING_MODES = {0: "current", 1: "velocity", 3: "position", 4: "extended position",
                    5: "current-based position", 16: "PWM"}
 EXTENDED_POSITION_MODE = 4
+CURRENT_BASED_POSITION_MODE = 5
+# the winch modes a driver config may name (both multi-turn: a winch winds several turns)
+WINCH_MODES = {"current_based_position": CURRENT_BASED_POSITION_MODE, "extended_position": EXTENDED_POSITION_MODE}
+BUS_WATCHDOG_UNIT_S = 0.020  # Bus Watchdog(98): one unit, s
+BUS_WATCHDOG_ERROR = -1      # Bus Watchdog(98) reads this after it fired, until 0 is written
 
 # Baud Rate(8) register values (X430 series).
 BAUD_RATES = {0: 9600, 1: 57600, 2: 115200, 3: 1_000_000, 4: 2_000_000, 5: 3_000_000,

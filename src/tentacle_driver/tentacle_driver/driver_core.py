@@ -39,12 +39,12 @@ from tentacle_model.names import winch_names
 
 from . import control_table as ct
 from . import safety
-from .config import DriverConfig
-from .transport import BusPort, RoundTrips, TimedPacketHandler, reply_floor_ms
+from .config import DriverConfig, goal_current_a
+from .transport import BusPort, RoundTrips, TimedPacketHandler, check_latency_timer, read_latency_timer_ms, reply_floor_ms
 
 # The block each cycle reads, through Indirect Address 1.. (one group read for all of it).
 BLOCK_ITEMS = ("Hardware Error Status", "Present Current", "Present Velocity", "Present Position",
-               "Present Input Voltage", "Present Temperature")
+               "Present Input Voltage", "Present Temperature", "Bus Watchdog")
 BLOCK_ADDRESS = ct.indirect_data_item(1).address
 BLOCK_LENGTH = sum(ct.BY_NAME[n].size for n in BLOCK_ITEMS)
 
@@ -102,6 +102,9 @@ class ServoState:
     lost_at: float | None = None       # wall time it last stopped answering (or the port went)
     back_at: float | None = None       # wall time it was last set up again after that
     recoveries: int = 0
+    goal_current: int = 0              # Goal Current(102) in current-based position mode, units
+    bus_watchdog_fired: bool = False   # Bus Watchdog(98) read -1: it stopped, to be cleared and held again
+    bus_watchdog_trips: int = 0
 
     @property
     def position(self) -> float:
@@ -123,22 +126,33 @@ class DriverCore:
     Args:
         config: the driver configuration.
         winch_limits: (M, 2) allowed θ_A per winch, rad (the design's winch_limits).
+        winch_radii: (M,) R^A per winch, m (the design's winch_radii): with ``tension_limit_n``
+            they set each servo's Goal Current in current-based position mode.
         log: ``log(level, message)`` with level 'info' | 'warn' | 'error'.
         clock: monotonic seconds.
         wall_clock: seconds since the epoch, for the event times in the diagnostics.
     """
 
-    def __init__(self, config: DriverConfig, winch_limits, log=None, clock=time.monotonic,
+    def __init__(self, config: DriverConfig, winch_limits, winch_radii, log=None, clock=time.monotonic,
                  wall_clock=time.time):
         self.config = config
         self.limits = np.asarray(winch_limits, dtype=float)
         if self.limits.shape != (config.num_winches, 2):
             raise DriverError(f"winch_limits: need {config.num_winches} rows [lower, upper], got "
                               f"shape {self.limits.shape}")
+        radii = np.asarray(winch_radii, dtype=float)
+        if radii.shape != (config.num_winches,):
+            raise DriverError(f"winch_radii: need {config.num_winches} values (m), got shape {radii.shape}")
         self.spec = ct.model_spec(config.model)
         self.names = winch_names(config.num_winches)
-        self.servos = [ServoState(n, w.servo_id, w.zero_offset, w.direction)
-                       for n, w in zip(self.names, config.winches)]
+        self.servos = [ServoState(n, w.servo_id, w.zero_offset, w.direction,
+                                  goal_current=round(goal_current_a(config, r) / self.spec.current_unit_a))
+                       for n, w, r in zip(self.names, config.winches, radii)]
+        self.mode = ct.WINCH_MODES[config.operating_mode]
+        self.bus_watchdog_units = round(config.bus_watchdog / ct.BUS_WATCHDOG_UNIT_S)
+        self.estop_reason = ""         # '' while no e-stop is engaged
+        self.estop_at = None           # wall time it was engaged
+        self.latency_timer_ms = None   # the port's, from sysfs (None: it has none; the config's figure)
         self.log = log or (lambda level, msg: None)
         self.clock = clock
         self.wall_clock = wall_clock
@@ -204,6 +218,8 @@ class DriverCore:
         """
         if self.port is None or self.port_problem:
             raise DriverError(self.port_problem or "port: not open (configure first)")
+        if self.estop_reason:
+            raise DriverError(f"e-stop engaged ({self.estop_reason}): call ~/release first")
         self._release_port()
         try:
             for k, s in enumerate(self.servos):
@@ -230,6 +246,7 @@ class DriverCore:
             self._open_port()
         except _PortFault as exc:
             raise DriverError(f"port: cannot open {self.config.port}{exc}") from None
+        self._use_latency_timer()
         try:
             for s in self.servos:
                 for _ in range(SETUP_ATTEMPTS):  # one lost reply must not cost a servo its start
@@ -265,6 +282,24 @@ class DriverCore:
         except (OSError, AttributeError, TypeError):
             self._port_device, self._port_is_pty = None, self._port_target.startswith("/dev/pts/")
         self._sync_write = GroupSyncWrite(port, self.packet, ct.address("Goal Position"), 4)
+
+    def _use_latency_timer(self):
+        """The reply wait's floor from the port's own latency timer (raises DriverError, the port
+        closed, when it is too long for the cycle); the config's figure where it has none."""
+        latency = read_latency_timer_ms(self.config.port)
+        self.latency_timer_ms = latency
+        if latency is None:
+            self.log("info", f"port {self.config.port}: no USB latency timer in sysfs (not a USB serial "
+                             f"adapter); assuming usb_latency_timer_ms = {self.config.usb_latency_timer_ms:g}")
+            return
+        try:
+            check_latency_timer(self.config.port, latency, 1.0 / self.config.rate_hz)
+        except ValueError as exc:
+            self.close()
+            raise DriverError(str(exc)) from None
+        self.round_trips.floor_ms = reply_floor_ms(latency)
+        self.log("info", f"port {self.config.port}: USB latency timer {latency} ms, reply wait at least "
+                         f"{self.round_trips.floor_ms:g} ms")
 
     def _path_changed(self) -> bool:
         """The port path now leads elsewhere, or its symlink was re-made, since it was opened."""
@@ -354,10 +389,14 @@ class DriverCore:
             s.firmware = self._ask(s, "read firmware", self.packet.read1ByteTxRx, s.servo_id, 6)
             s.hardware_error = self._ask(s, "read hardware error", self.packet.read1ByteTxRx, s.servo_id, 70)
             self._ask(s, "torque off", self.packet.write1ByteTxRx, s.servo_id, 64, 0)
-            self._write_if_different(s, "Operating Mode", ct.EXTENDED_POSITION_MODE)
+            # a Bus Watchdog left armed or fired by a driver that died: goals are read-only until cleared
+            self._ask(s, "clear bus watchdog", self.packet.write1ByteTxRx, s.servo_id, 98, 0)
+            self._write_if_different(s, "Operating Mode", self.mode)
             self._write_if_different(s, "Drive Mode", 0)  # velocity-based profile; direction is ours
             self._write_if_different(s, "Return Delay Time", cfg.return_delay_time_us // 2)
             self._write_if_different(s, "Current Limit", round(cfg.current_limit / self.spec.current_unit_a))
+            if self.mode == ct.CURRENT_BASED_POSITION_MODE:  # the firmware's cap on the tendon tension
+                self._ask(s, "goal current", self.packet.write2ByteTxRx, s.servo_id, 102, s.goal_current)
             self._ask(s, "profile velocity", self.packet.write4ByteTxRx, s.servo_id, 112,
                       max(1, round(ct.rad_s_to_velocity_units(cfg.profile_velocity))))
             self._ask(s, "profile acceleration", self.packet.write4ByteTxRx, s.servo_id, 108,
@@ -377,7 +416,7 @@ class DriverCore:
                 s.problem = "hardware error: " + ct.describe_hardware_error(s.hardware_error)
                 self.log("error", f"{s.name} (ID {s.servo_id}): {s.problem}; call ~/reboot to clear it")
                 return False
-            if not torque:
+            if not torque or self.estop_reason:
                 s.online, s.failures, s.problem = True, 0, ""
                 self.log("info", f"{s.name} (ID {s.servo_id}): set up with torque off, firmware "
                                  f"v{s.firmware}, θ_A = {s.position:+.3f} rad")
@@ -395,6 +434,9 @@ class DriverCore:
         goal = self._goal_raw(s, k, s.position)
         self._ask(s, "goal position", self.packet.write4ByteTxRx, s.servo_id, 116, goal & 0xFFFFFFFF)
         self._ask(s, "torque on", self.packet.write1ByteTxRx, s.servo_id, 64, 1)
+        if self.bus_watchdog_units:  # from now on a silent driver stops this servo
+            self._ask(s, "arm bus watchdog", self.packet.write1ByteTxRx, s.servo_id, 98, self.bus_watchdog_units)
+        s.bus_watchdog_fired = False
         s.online = True
         s.failures = 0
         s.problem = ""
@@ -479,7 +521,8 @@ class DriverCore:
         for k, s in enumerate(self.servos):
             if np.isnan(targets[k]) and s.ticks is not None:
                 targets[k] = self._hold[k] = s.position
-        active = [k for k, s in enumerate(self.servos) if s.online and not s.hardware_error and s.ticks is not None]
+        active = [k for k, s in enumerate(self.servos)
+                  if s.online and not s.hardware_error and s.ticks is not None and not self.estop_reason]
         sw = self._sync_write
         sw.clearParam()
         for k in active:
@@ -501,6 +544,7 @@ class DriverCore:
                     sw.txPacket()
                     self.last_write_command_time = command_time
                 self._read_all(now)
+                self._rearm_fired_watchdogs()
                 self._reconnect(now)
         except PORT_ERRORS as exc:  # the U2D2 (or the emulator's pty) went away
             self._port_lost(exc, now)
@@ -588,6 +632,11 @@ class DriverCore:
             self.log("error", f"{s.name} (ID {s.servo_id}): {s.problem}; torque is off, "
                               "call ~/reboot to clear it")
         s.hardware_error = errors
+        if block["Bus Watchdog"] == ct.BUS_WATCHDOG_ERROR and not s.bus_watchdog_fired:
+            s.bus_watchdog_fired = True
+            s.bus_watchdog_trips += 1
+            self.log("error", f"{s.name} (ID {s.servo_id}): its Bus Watchdog fired (no instruction for "
+                              f"{self.config.bus_watchdog:g} s): it stopped; clearing it and holding here")
         overload = safety.overload_direction(s.effort, self._torque_limit, s.overload)
         if overload and not s.overload:
             self.log("warn", f"{s.name} (ID {s.servo_id}): tendon overload, {s.current_a:+.2f} A "
@@ -596,6 +645,72 @@ class DriverCore:
         elif s.overload and not overload:
             self.log("info", f"{s.name} (ID {s.servo_id}): overload cleared")
         s.overload = overload
+
+    def _rearm_fired_watchdogs(self):
+        """A servo whose Bus Watchdog fired (the loop stalled, or another program held the bus)
+        takes no goals until it is cleared: clear it, hold where it stopped, arm it again."""
+        for k, s in enumerate(self.servos):
+            if not (s.bus_watchdog_fired and s.online) or s.hardware_error or self.estop_reason:
+                continue
+            try:
+                self._ask(s, "clear bus watchdog", self.packet.write1ByteTxRx, s.servo_id, 98, 0)
+                self._hold_and_enable(s, k)
+            except _ServoFault as fault:
+                self.log("warn", f"{s.name} (ID {s.servo_id}): clearing its Bus Watchdog failed: {fault}")
+
+    # -- e-stop ------------------------------------------------------------------------------
+
+    def engage_estop(self, reason: str) -> str:
+        """Torque off on every servo that answers, and keep it off until :meth:`release_estop`.
+
+        Every servo is told, whatever the driver thinks of it (offline, faulted): an e-stop
+        must not trust the bookkeeping. Returns what was done, for the caller's answer.
+        """
+        first = not self.estop_reason
+        self.estop_reason = reason or "requested"
+        if first:
+            self.estop_at = self.wall_clock()
+        if self.port is None or self.port_problem:
+            return f"e-stop engaged ({self.estop_reason}); the port is {'lost' if self.port else 'closed'}: no servo told"
+        self._release_port()
+        told = []
+        try:
+            for s in self.servos:
+                comm, error = self._retry(self.packet.write1ByteTxRx, s.servo_id, 64, 0)
+                told.append(f"ID {s.servo_id} torque off" if comm == COMM_SUCCESS else
+                            f"ID {s.servo_id} did not answer ({self.packet.getTxRxResult(comm)})")
+        except PORT_ERRORS as exc:
+            self._port_lost(exc, self.clock())
+            told.append(self.port_problem)
+        with self._command_lock:
+            self._command = None  # nothing from before the e-stop is followed after it
+        self.log("warn", f"e-stop engaged ({self.estop_reason}): " + "; ".join(told))
+        return f"e-stop engaged ({self.estop_reason}): " + "; ".join(told)
+
+    def release_estop(self, torque: bool) -> str:
+        """Clear the e-stop; with ``torque`` (the driver active) each servo holds where it is now."""
+        if not self.estop_reason:
+            return "no e-stop engaged"
+        was = self.estop_reason
+        self.estop_reason, self.estop_at = "", None
+        if not torque or self.port is None or self.port_problem:
+            return f"e-stop released (was: {was}); torque stays off until the driver is active"
+        self._release_port()
+        done = []
+        for k, s in enumerate(self.servos):
+            if not s.online or s.hardware_error:
+                done.append(f"ID {s.servo_id}: {s.problem or 'hardware error'}, left off")
+                continue
+            try:
+                block = self._read_block(s)  # where the bands left it while it was off
+                if block is not None:
+                    self._apply_block(s, block)
+                self._hold_and_enable(s, k)
+                done.append(f"ID {s.servo_id} holding θ_A = {s.position:+.3f} rad")
+            except _ServoFault as fault:
+                done.append(f"ID {s.servo_id}: {fault}")
+        self.log("info", f"e-stop released (was: {was}): " + "; ".join(done))
+        return "e-stop released: " + "; ".join(done)
 
     def _port_lost(self, exc, now: float):
         """The port failed (``exc``: the exception, or why as text): close it, reopen it later."""
@@ -677,7 +792,18 @@ class DriverCore:
     # -- requests ----------------------------------------------------------------------------
 
     def home(self) -> list[int]:
-        """Take the present positions as zero offsets (θ_A = 0 there); returns them, ticks."""
+        """Take the present positions as zero offsets (θ_A = 0 there); returns them, ticks.
+
+        Read afresh, so it works with torque off too (configured, not active: the lab turns each
+        winch by hand until its tendon is just taut, then homes)."""
+        if self.port is None or self.port_problem:
+            raise DriverError(f"homing needs the port: {self.port_problem or 'not open (configure first)'}")
+        self._release_port()
+        for s in self.servos:
+            block = self._read_block(s) if s.online and not s.hardware_error else None
+            if block is not None:
+                self._apply_block(s, block)
+            s.fresh = block is not None
         bad = [f"{s.name} (ID {s.servo_id}): {s.problem or 'no reading'}" for s in self.servos
                if not s.online or s.hardware_error or not s.fresh]
         if bad:
@@ -739,6 +865,8 @@ class DriverCore:
                 if self.config.on_shutdown == "disable":
                     self._retry(self.packet.write1ByteTxRx, s.servo_id, 64, 0)
                 elif s.ticks is not None and not s.hardware_error:
+                    # held with nobody talking to it: its Bus Watchdog would stop it, so off
+                    self._retry(self.packet.write1ByteTxRx, s.servo_id, 98, 0)
                     block = self._read_block(s)  # where it is now, not a cycle ago
                     if block is not None:
                         s.ticks = block["Present Position"] + s.turn_offset
@@ -766,6 +894,11 @@ class DriverCore:
                 level, message = ERROR, s.problem or "offline"
             elif s.hardware_error:
                 level, message = ERROR, s.problem
+            elif self.estop_reason:
+                level, message = WARN, (f"e-stop engaged at {_stamp(self.estop_at)} ({self.estop_reason}): "
+                                        "torque off until ~/release")
+            elif s.bus_watchdog_fired:
+                level, message = WARN, "Bus Watchdog fired: stopped, being cleared"
             elif s.overload:
                 level, message = WARN, "tendon overload: winding further refused"
             elif self.watchdog_active:
@@ -788,6 +921,14 @@ class DriverCore:
                 "rtt_p50_ms": rtt[0], "rtt_p99_ms": rtt[1],
                 "reply_timeout_ms": f"{self.round_trips.wait_ms:.1f}",
                 "fast_sync_read": str(self.use_fast_read),
+                "usb_latency_timer_ms": (str(self.latency_timer_ms) if self.latency_timer_ms is not None else
+                                         f"{self.config.usb_latency_timer_ms:g} (config: the port has none)"),
+                # the servo's own safety: its mode, its tension cap, its watchdog, the e-stop
+                "operating_mode": self.config.operating_mode,
+                "goal_current_a": (f"{s.goal_current * self.spec.current_unit_a:.3f}"
+                                   if self.mode == ct.CURRENT_BASED_POSITION_MODE else "not used"),
+                "bus_watchdog_s": f"{self.config.bus_watchdog:g}", "bus_watchdog_trips": str(s.bus_watchdog_trips),
+                "estop": f"engaged at {_stamp(self.estop_at)}: {self.estop_reason}" if self.estop_reason else "off",
                 # what happened and when (UTC): the port's last loss and reopening, this
                 # servo's last loss (port or not answering) and return (set up again)
                 "port": f"lost: {self.port_problem[len('port error: '):]}" if self.port_problem else "open",

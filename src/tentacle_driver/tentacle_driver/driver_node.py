@@ -17,6 +17,10 @@ Parameters:
         winch limits are the driver's clamp, and it is what ``design`` publishes.
     autostart (bool): configure and activate in the constructor (default true), so that
         ``ros2 run`` drives at once; if either fails the node exits with code 1 saying why.
+        Unhomed (below), it configures and waits: it activates once ``~/home`` succeeds.
+    require_homing (bool): activate only when this config has a homing file (default true):
+        zero offsets that were measured on this rig, not the config's placeholders. The
+        emulated rig sets it false (its servos sit at the config's zero offsets).
     All are read-only (read once, when the node is constructed).
 
 Lifecycle (rclpy LifecycleNode: ``~/change_state``, ``~/get_state``, ``~/transition_event``):
@@ -26,9 +30,11 @@ Lifecycle (rclpy LifecycleNode: ``~/change_state``, ``~/get_state``, ``~/transit
                   with torque off (:meth:`DriverCore.configure`) -> inactive.
     inactive      port open, torque off (or as deactivate left it), winch_commands ignored,
                   no winch_states; ~/home and ~/reboot refuse.
-    activate      each servo holds where it is now, torque on, the control loop runs -> active.
-    deactivate    loop stopped, servos left per the config's ``on_shutdown`` (hold: torque on
-                  at the present position; disable: torque off) -> inactive.
+    activate      each servo holds where it is now, torque on, its Bus Watchdog armed, the
+                  control loop runs -> active. Refused while unhomed or e-stopped.
+    deactivate    loop stopped, servos left per the config's ``on_shutdown`` (disable, the
+                  default: torque off, the extension bands relax the chain; hold: torque on
+                  at the present position, Bus Watchdog off) -> inactive.
     cleanup       port closed -> unconfigured (homing's new zero offsets are kept).
     shutdown      from any state: loop stopped, servos left per ``on_shutdown``, port closed.
 
@@ -49,8 +55,23 @@ configuration, known from its construction.
 Services (std_srvs/srv/Trigger): ``~/home`` records the present positions as the zero
 offsets (θ_A = 0: tendons just taut, chain straight) and writes them to the config's
 homing file (``$TENTAMORPH_HOME/driver/<config stem>.homing.yaml``, never the config
-itself); ``~/reboot`` reboots every servo with a hardware error or not answering, which
-then comes back through the reconnect logic. Both need the node active.
+itself); it works inactive (torque off: the winches are turned by hand) or active.
+``~/reboot`` reboots every servo with a hardware error or not answering, which then comes
+back through the reconnect logic (active only).
+
+E-stop: ``~/estop`` (Trigger), or ``true`` on the latched ``estop`` topic (std_msgs/Bool,
+from a button node or a GUI), writes torque off to every servo (on the control loop's next
+cycle boundary: within one period plus a write per servo) and keeps it off in every state,
+across cleanup and configure, until ``~/release``: active, each servo then holds where it is
+now. The driver publishes ``estop`` true when it engages and false on release, so the policy
+node (which aborts its episode) and any GUI see one state.
+
+Servo-side safety, which holds when this process does not: current-based position control
+(Operating Mode 5) with Goal Current = ``tension_limit_n`` × R^A / k_t caps the tendon
+tension at a stall (the software overload rule stops winding below it); the Bus Watchdog
+(``bus_watchdog_s``) stops a servo the driver has not spoken to for that long (a killed
+driver, a hung host); a watchdog that fired while the driver lives is cleared and the
+servo held where it stopped.
 """
 from __future__ import annotations
 
@@ -63,6 +84,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from tentacle_interfaces.msg import TendonDesign as TendonDesignMsg
@@ -98,10 +120,14 @@ class DriverNode(LifecycleNode):
             "clamp, and it is what the design topic publishes"))
         autostart = declare(self, "autostart", True, (
             "configure and activate at construction (false: stay unconfigured until a lifecycle "
-            "change_state)"))
+            "change_state); an unhomed driver that requires homing activates once ~/home succeeds"))
+        require_homing = declare(self, "require_homing", True, (
+            "activate only with a homing file for this config (zero offsets measured on this rig); "
+            "false trusts the config's zero offsets (the emulated rig, whose servos sit at them)"))
         cfg, homed = driver_config.load_homed(self.config_path)
         if homed:
             self.get_logger().info(f"zero offsets {[w.zero_offset for w in cfg.winches]} ticks from {homed}")
+        self.homed = homed is not None or not require_homing
         cfg = cfg.with_overrides(port=port, baudrate=baudrate)
         driver_config._check(cfg)
         design_path = driver_config.resolve_design(design_file or cfg.design,
@@ -114,7 +140,11 @@ class DriverNode(LifecycleNode):
         if design.num_winches != cfg.num_winches:
             raise DriverError(f"winches: the config has {cfg.num_winches} servos but the design "
                               f"{design_path} has {design.num_winches} winches")
-        self.cfg, self.limits = cfg, design.winch_limits
+        for radius in design.winch_radii:  # a tension cap the servo cannot hold is refused now
+            driver_config.goal_current_a(cfg, float(radius))
+        self.cfg, self.limits, self.winch_radii = cfg, design.winch_limits, design.winch_radii
+        self.estop = ""  # why the e-stop is engaged ('' when it is not): also across cleanup/configure
+        self._activate_when_homed = False
         self.core: DriverCore | None = None   # exists from configure to cleanup (port open)
         self.loop: ControlLoop | None = None  # runs while active
         self._error = ""                      # why the last transition failed, until a configure succeeds
@@ -125,6 +155,10 @@ class DriverNode(LifecycleNode):
         self.create_subscription(JointState, "winch_commands", self.on_command, qos_profile("winch_commands"))
         self.create_service(Trigger, "~/home", self.on_home)
         self.create_service(Trigger, "~/reboot", self.on_reboot)
+        self.estop_pub = self.create_publisher(Bool, "estop", qos_profile("estop"))
+        self.create_subscription(Bool, "estop", self.on_estop_topic, qos_profile("estop"))
+        self.create_service(Trigger, "~/estop", self.on_estop)
+        self.create_service(Trigger, "~/release", self.on_release)
         self._levels = None
         self._diag_lock = threading.Lock()
         self.create_timer(period, self.publish_diagnostics)
@@ -132,9 +166,14 @@ class DriverNode(LifecycleNode):
             self.get_logger().info(f"unconfigured: waiting for a configure ({self.get_fully_qualified_name()}"
                                    "/change_state)")
             return
-        for transition in (self.trigger_configure, self.trigger_activate):
-            if transition() != TransitionCallbackReturn.SUCCESS:
-                raise DriverError(self._error)  # a driver that cannot start exits 1, saying why
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise DriverError(self._error)  # a driver that cannot start exits 1, saying why
+        if not self.homed:
+            self.get_logger().warning(self._unhomed_text() + "; it activates once ~/home succeeds")
+            self._activate_when_homed = True
+            return
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise DriverError(self._error)
 
     # -- lifecycle ---------------------------------------------------------------------------
     def _answer_every_change_state(self):
@@ -205,12 +244,20 @@ class DriverNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _configure(self):
-        core = DriverCore(self.cfg, self.limits, log=self._log)
+        core = DriverCore(self.cfg, self.limits, self.winch_radii, log=self._log)
+        core.estop_reason = self.estop  # an e-stop outlives a cleanup: torque stays off
         core.configure()
         self.core, self._error = core, ""
         self.get_logger().info(f"configured: {self.cfg.ids} on {self.cfg.port}, torque off")
 
+    def _unhomed_text(self) -> str:
+        return (f"not homed: no homing file {driver_config.homing_file(self.config_path)}; with torque off, "
+                "wind each tendon just taut by hand (chain straight), then call ~/home (tentacle-rig home); "
+                "require_homing:=false trusts the config's zero offsets")
+
     def _activate(self):
+        if not self.homed:
+            raise DriverError(self._unhomed_text())
         self.core.enable()
         self.loop = ControlLoop(self.core, self.on_cycle)
         self.loop.start()
@@ -323,18 +370,75 @@ class DriverNode(LifecycleNode):
         self.get_logger().warning(response.message)
         return True
 
+    def _on_bus(self, fn, timeout: float = 5.0):
+        """``fn()`` on the thread that owns the bus: the control loop's while active, this one else."""
+        return self.loop.call(fn, timeout) if self.loop is not None else fn()
+
     def on_home(self, _request, response):
-        if self._refuse_unless_active("~/home", response):
+        if self.core is None:
+            response.success, response.message = False, "~/home needs the port open; the driver is unconfigured"
+            self.get_logger().warning(response.message)
             return response
         try:
-            zeros = self.loop.call(self.core.home)
+            zeros = self._on_bus(self.core.home)
             written = driver_config.save_homing(self.config_path, self.core.config, zeros)
         except (DriverError, driver_config.ConfigError, OSError, TimeoutError) as exc:
             response.success, response.message = False, f"homing failed: {exc}"
             self.get_logger().error(response.message)
             return response
+        self.homed = True
         response.success = True
         response.message = f"zero offsets {zeros} ticks written to {written}"
+        self.get_logger().info(response.message)
+        if self._activate_when_homed and self.loop is None:
+            self._activate_when_homed = False
+            ok = self.trigger_activate() == TransitionCallbackReturn.SUCCESS
+            response.message += "; activated" if ok else f"; activation failed: {self._error}"
+            response.success = ok
+        return response
+
+    def _engage_estop(self, reason: str) -> str:
+        self.estop = reason
+        if self.core is None:
+            message = f"e-stop engaged ({reason}); the driver is unconfigured: the port is closed"
+        else:
+            message = self._on_bus(lambda: self.core.engage_estop(reason), timeout=1.0)
+        self.estop_pub.publish(Bool(data=True))
+        self.publish_diagnostics()
+        return message
+
+    def on_estop(self, _request, response):
+        try:
+            response.message = self._engage_estop("~/estop called")
+            response.success = True
+        except TimeoutError:  # the loop is stuck: its Bus Watchdog stops the servos anyway
+            response.success = False
+            response.message = (f"e-stop: the control loop did not answer within 1 s; the servos' Bus Watchdog "
+                                f"stops them after {self.cfg.bus_watchdog:g} s")
+        self.get_logger().warning(response.message)
+        return response
+
+    def on_estop_topic(self, msg: Bool):
+        if msg.data and not self.estop:  # our own true comes back here too: engaged already
+            try:
+                self._engage_estop("estop topic true")
+            except TimeoutError:
+                self.get_logger().error("e-stop (topic): the control loop did not answer within 1 s")
+
+    def on_release(self, _request, response):
+        if not self.estop:
+            response.success, response.message = True, "no e-stop engaged"
+            return response
+        try:
+            response.message = self._on_bus(lambda: self.core.release_estop(self.loop is not None)) \
+                if self.core is not None else "e-stop released; the driver is unconfigured"
+        except TimeoutError as exc:
+            response.success, response.message = False, f"release failed: {exc}"
+            return response
+        self.estop = ""
+        self.estop_pub.publish(Bool(data=False))
+        self.publish_diagnostics()
+        response.success = True
         self.get_logger().info(response.message)
         return response
 

@@ -7,8 +7,9 @@ module constant of 16 ms. The driver's wait is instead
     bytes × byte time + reply wait,
     reply wait = max(floor, min(REPLY_WAIT_MAX_MS, RTT_MARGIN × p99))
 
-with floor = 2 × ``usb_latency_timer_ms`` + 2 ms (the config's figure, the U2D2's latency
-timer) and p99 the 99th percentile of the last :data:`RTT_WINDOW` measured round trips
+with floor = 2 × latency timer + 2 ms (the U2D2's FTDI latency timer, read from sysfs at
+configure, :func:`read_latency_timer_ms`; the config's ``usb_latency_timer_ms`` where the port
+has none, e.g. a pty) and p99 the 99th percentile of the last :data:`RTT_WINDOW` measured round trips
 (each transaction that got its status packet, from just before its instruction is written
 to its status packet read; :data:`RTT_MIN_SAMPLES` needed, else the floor alone). On the rig
 the round trips are a millisecond or two, so the floor rules; on a host busy enough to
@@ -19,8 +20,10 @@ servo that is really gone costs a bounded wait per try.
 from __future__ import annotations
 
 import collections
+import os
 import select
 import time
+from pathlib import Path
 
 import numpy as np
 from dynamixel_sdk import COMM_SUCCESS, PortHandler, Protocol2PacketHandler
@@ -34,6 +37,41 @@ REPLY_WAIT_MAX_MS = 50.0  # ms; the measured figure never raises the wait above 
 def reply_floor_ms(latency_timer_ms: float) -> float:
     """The configured reply wait, ms: twice the U2D2's latency timer plus 2 ms (the SDK's rule)."""
     return 2.0 * latency_timer_ms + 2.0
+
+
+SYSFS = "/sys"
+
+
+def latency_timer_file(port_path: str, sysfs: str = SYSFS) -> Path:
+    """Where Linux keeps the latency timer of the USB serial adapter behind ``port_path``
+    (``/dev/u2d2`` or ``/dev/serial/by-id/...`` resolved to its ``ttyUSBn``)."""
+    return Path(sysfs, "bus", "usb-serial", "devices", os.path.basename(os.path.realpath(port_path)),
+                "latency_timer")
+
+
+def read_latency_timer_ms(port_path: str, sysfs: str = SYSFS) -> int | None:
+    """The FTDI latency timer of the port's adapter, ms (the kernel's default is 16), or None
+    when the port has none (a pseudo-terminal, a native UART, not Linux)."""
+    try:
+        return int(latency_timer_file(port_path, sysfs).read_text().strip())
+    except (OSError, ValueError):
+        return None
+
+
+def check_latency_timer(port_path: str, latency_ms: int, cycle_s: float, sysfs: str = SYSFS) -> None:
+    """Raise ValueError naming the fix when a status packet may wait longer than a cycle.
+
+    The adapter holds received bytes up to its latency timer before it sends them over USB,
+    so each read of a cycle may wait 2 × latency + 2 ms (:func:`reply_floor_ms`); with the
+    kernel's default of 16 ms that is 34 ms against the 10 ms of a 100 Hz cycle.
+    """
+    if reply_floor_ms(latency_ms) > cycle_s * 1e3:
+        f = latency_timer_file(port_path, sysfs)
+        raise ValueError(
+            f"port {port_path}: its USB serial adapter's latency timer is {latency_ms} ms ({f}), so a status "
+            f"packet may wait {reply_floor_ms(latency_ms):g} ms, longer than the {cycle_s * 1e3:g} ms control "
+            f"cycle; install the udev rule config/udev/99-tentamorph-u2d2.rules (docs/real-rig.md), or for "
+            f"this session: echo 1 | sudo tee {f}")
 
 
 class RoundTrips:

@@ -9,6 +9,7 @@ from tentacle_driver.driver_core import DriverCore
 
 REPO = Path(__file__).resolve().parents[3]
 LIMITS = [[-3.0, 3.0], [-2.0, 2.0]]  # rad, the winch limits the tests drive within
+RADII = [0.01, 0.01]  # m, R^A of the rig's winches (config/designs/paper_initial.yaml)
 
 
 @pytest.fixture
@@ -26,7 +27,7 @@ def rig_core():
         overrides.setdefault("usb_latency_timer_ms", 16.0)  # the SDK's default: 34 ms reply timeout
         cfg = driver_config.dataclasses.replace(cfg, port=str(port), **overrides)
         log = []
-        core = DriverCore(cfg, LIMITS, log=lambda level, msg: log.append((level, msg)))
+        core = DriverCore(cfg, LIMITS, RADII, log=lambda level, msg: log.append((level, msg)))
         core.log_lines = log
         made.append(core)
         return core

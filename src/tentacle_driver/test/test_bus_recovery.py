@@ -139,7 +139,7 @@ def assert_set_up_again(core, emu):
     cfg = core.config
     for i in (1, 2):
         s = emu.servo(i)
-        assert s.get("Operating Mode") == ct.EXTENDED_POSITION_MODE and s.torque_on
+        assert s.get("Operating Mode") == ct.CURRENT_BASED_POSITION_MODE and s.torque_on
         assert s.get("Return Delay Time") == cfg.return_delay_time_us // 2
         assert s.get("Profile Velocity") == round(ct.rad_s_to_velocity_units(cfg.profile_velocity))
         assert s.get("Profile Acceleration") == round(ct.rad_s2_to_acceleration_units(cfg.profile_acceleration))
@@ -398,7 +398,7 @@ class Graph:
         emulator = self.start_emulator()
         ros.wait_for(lambda: "bus_emulator: port" in emulator.output(), 30, "the emulator's port line")
         self.driver = launch("tentacle_driver", "driver_node", "--ros-args", "-r", f"__ns:={NS}",
-                             "-p", f"config:={self.cfg}", "-p", f"port:={self.link}")
+                             "-p", f"config:={self.cfg}", "-p", f"port:={self.link}", "-p", "require_homing:=false")
         ros.wait_for(lambda: self.both_since(0), 30, "winch_states naming both servos")
         ros.wait_for(lambda: self.commands.get_subscription_count() > 0, 15, "driver subscribing winch_commands")
         self.recoveries = 0

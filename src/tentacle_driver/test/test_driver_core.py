@@ -74,7 +74,7 @@ def test_set_up_configures_the_servos(rig):
     cfg = core.config
     for i in (1, 2):
         s = emu.servo(i)
-        assert s.get("Operating Mode") == ct.EXTENDED_POSITION_MODE and s.torque_on
+        assert s.get("Operating Mode") == ct.CURRENT_BASED_POSITION_MODE and s.torque_on
         assert s.get("Return Delay Time") == cfg.return_delay_time_us // 2
         assert s.get("Profile Velocity") == round(ct.rad_s_to_velocity_units(cfg.profile_velocity))
         assert s.get("Profile Acceleration") == round(ct.rad_s2_to_acceleration_units(cfg.profile_acceleration))
@@ -295,7 +295,7 @@ def test_set_up_retries_each_transaction_whose_status_packet_is_lost(rig):
     cfg = core.config
     for i in (1, 2):
         s = emu.servo(i)
-        assert s.get("Operating Mode") == ct.EXTENDED_POSITION_MODE and not s.torque_on
+        assert s.get("Operating Mode") == ct.CURRENT_BASED_POSITION_MODE and not s.torque_on
         assert s.get("Return Delay Time") == cfg.return_delay_time_us // 2
         assert s.get("Profile Acceleration") == round(ct.rad_s2_to_acceleration_units(cfg.profile_acceleration))
         assert s.get("Indirect Address 1") == ct.address("Hardware Error Status")

@@ -28,7 +28,7 @@ def test_driver_node_with_emulator(launch, ros, tmp_path, monkeypatch):
     ros.wait_for(lambda: link.exists(), 20, "the emulator's pty link")
     assert "bus_emulator: port /dev/pts/" in emulator.output()
     driver = launch("tentacle_driver", "driver_node", "--ros-args", "-r", f"__ns:={NS}",
-                    "-p", f"config:={cfg_path}", "-p", f"port:={link}")
+                    "-p", f"config:={cfg_path}", "-p", f"port:={link}", "-p", "require_homing:=false")
 
     node = ros.node
     states, diags = [], []
@@ -110,5 +110,5 @@ def test_driver_node_with_emulator(launch, ros, tmp_path, monkeypatch):
     ros.wait_for(lambda: max(abs(latest("winch_1")), abs(latest("winch_2"))) < 2e-3, 10,
                  "winch angles ~0 after homing")
 
-    assert driver.stop() == 0 and "servos left per on_shutdown = hold" in driver.log_path.read_text()
+    assert driver.stop() == 0 and "servos left per on_shutdown = disable" in driver.log_path.read_text()
     assert emulator.stop() == 0 and not os.path.lexists(link)

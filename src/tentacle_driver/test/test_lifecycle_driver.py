@@ -56,7 +56,7 @@ class Rig:
 
     def start_driver(self, *args, wait=True):
         self.driver = self.launch("tentacle_driver", "driver_node", "--ros-args", "-r", f"__ns:={NS}",
-                                  "-p", f"config:={self.cfg_path}", "-p", f"port:={self.link}", *args)
+                                  "-p", f"config:={self.cfg_path}", "-p", f"port:={self.link}", "-p", "require_homing:=false", *args)
         if wait:
             assert self.change.wait_for_service(timeout_sec=30) and self.get.wait_for_service(timeout_sec=10), \
                 self.driver.output()
@@ -198,7 +198,7 @@ def test_lifecycle_states_on_the_servos(rig):
     assert r.state() == "inactive"
     assert r.port_open()
     assert r.torque() == [False, False]
-    assert [r.register(i, "Operating Mode") for i in r.cfg.ids] == [4, 4]  # the set-up was written
+    assert [r.register(i, "Operating Mode") for i in r.cfg.ids] == [5, 5]  # the set-up was written (current-based position)
     r.ignores_commands()
     assert r.torque() == [False, False]
     n = len(r.diags)

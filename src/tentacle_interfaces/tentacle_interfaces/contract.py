@@ -98,6 +98,8 @@ TOPICS = {t.name: t for t in (
           "base -> camera_optical_frame from the camera calibration"),
     Topic("robot_description", "std_msgs/msg/String", LATCHED, "sim, vision", "RViz RobotModel, Foxglove",
           "URDF of the design in use (tentacle-model urdf)"),
+    Topic("estop", "std_msgs/msg/Bool", LATCHED, "driver, an e-stop button or GUI", "driver, policy node",
+          "true: e-stop engaged (torque off until the driver's ~/release, which publishes false)"),
 )}
 
 SERVICES = {
@@ -107,6 +109,12 @@ SERVICES = {
                                   "queue reaching episodes (goal, open or closed loop, repetitions)"),
     "policy_node/stop_episode": ("std_srvs/srv/Trigger", "policy node",
                                  "abort the running episode and drop the queued ones; the winches hold"),
+    "driver_node/home": ("std_srvs/srv/Trigger", "driver",
+                         "take the present winch angles as θ_A = 0 (tendons just taut) and save them"),
+    "driver_node/reboot": ("std_srvs/srv/Trigger", "driver", "reboot every servo with a hardware error or silent"),
+    "driver_node/estop": ("std_srvs/srv/Trigger", "driver", "torque off on every servo until ~/release"),
+    "driver_node/release": ("std_srvs/srv/Trigger", "driver",
+                            "clear the e-stop (publishes estop false): each servo holds where it is"),
 }
 
 # The vocabulary of an ``episode`` message (msg/Episode.msg), in plain Python so that the pure
@@ -129,7 +137,7 @@ def is_result(outcome: int, steps: int, horizon: int) -> bool:
 # TF is left out too: every state it shows is in joint_states and the design (replay recomputes it).
 RECORDED_BY_DEFAULT = tuple(n for n in TOPICS
                             if n not in ("image_raw", "camera_info", "image_annotated", "/diagnostics", "/tf",
-                                         "/tf_static", "robot_description"))
+                                         "/tf_static", "robot_description", "estop"))
 
 
 def qos_profile(topic: str):

@@ -36,7 +36,7 @@ def test_true_joint_states_from_the_physical_chain(launch, ros, tmp_path):
                       "-p", f"build_file:={build_path}", "-p", "truth_rate_hz:=100.0")
     ros.wait_for(lambda: link.exists(), 20, "the emulator's pty link")
     driver = launch("tentacle_driver", "driver_node", "--ros-args", "-r", f"__ns:={NS}",
-                    "-p", f"config:={cfg_path}", "-p", f"port:={link}", "-p", f"design_file:={DESIGN}")
+                    "-p", f"config:={cfg_path}", "-p", f"port:={link}", "-p", f"design_file:={DESIGN}", "-p", "require_homing:=false")
 
     node = ros.node
     truth, states = [], []
