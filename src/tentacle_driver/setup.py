@@ -13,6 +13,8 @@ setup(
         ('share/' + package_name, ['package.xml']),
         # the rig's driver config (the repo's config/driver links here), found from any directory
         ('share/' + package_name + '/config/driver', glob('config/driver/*.yaml')),
+        # the U2D2's udev rule (docs/real-rig.md): /dev/u2d2, group dialout, latency timer 1 ms
+        ('share/' + package_name + '/config/udev', glob('config/udev/*.rules')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -31,7 +31,8 @@ Lifecycle (rclpy LifecycleNode: ``~/change_state``, ``~/get_state``, ``~/transit
     inactive      port open, torque off (or as deactivate left it), winch_commands ignored,
                   no winch_states; ~/home and ~/reboot refuse.
     activate      each servo holds where it is now, torque on, its Bus Watchdog armed, the
-                  control loop runs -> active. Refused while unhomed or e-stopped.
+                  control loop runs -> active. Refused while unhomed or e-stopped (it stays
+                  inactive, saying why).
     deactivate    loop stopped, servos left per the config's ``on_shutdown`` (disable, the
                   default: torque off, the extension bands relax the chain; hold: torque on
                   at the present position, Bus Watchdog off) -> inactive.
@@ -213,6 +214,12 @@ class DriverNode(LifecycleNode):
         return self._transition("configure", self._configure)
 
     def on_activate(self, state) -> TransitionCallbackReturn:
+        # not homed, or e-stopped: refused, and it stays inactive (no error processing: nothing failed)
+        refusal = self._unhomed_text() if not self.homed else \
+            f"e-stop engaged ({self.estop}): call ~/release first" if self.estop else ""
+        if refusal:
+            self.get_logger().warning(f"activate refused: {refusal}")
+            return TransitionCallbackReturn.FAILURE
         return self._transition("activate", self._activate)
 
     def on_deactivate(self, state) -> TransitionCallbackReturn:
@@ -256,8 +263,6 @@ class DriverNode(LifecycleNode):
                 "require_homing:=false trusts the config's zero offsets")
 
     def _activate(self):
-        if not self.homed:
-            raise DriverError(self._unhomed_text())
         self.core.enable()
         self.loop = ControlLoop(self.core, self.on_cycle)
         self.loop.start()
@@ -393,7 +398,8 @@ class DriverNode(LifecycleNode):
         if self._activate_when_homed and self.loop is None:
             self._activate_when_homed = False
             ok = self.trigger_activate() == TransitionCallbackReturn.SUCCESS
-            response.message += "; activated" if ok else f"; activation failed: {self._error}"
+            response.message += "; activated" if ok else \
+                f"; not activated: {self._error or f'e-stop engaged ({self.estop})'}"
             response.success = ok
         return response
 

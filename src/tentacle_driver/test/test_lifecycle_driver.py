@@ -17,6 +17,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
 
 from tentacle_driver import config as driver_config
 from tentacle_sim.emulator import BusEmulator
@@ -54,9 +56,10 @@ class Rig:
         self.get = node.create_client(GetState, f"{NODE}/get_state")
         self.launch, self.driver = launch, None
 
-    def start_driver(self, *args, wait=True):
+    def start_driver(self, *args, wait=True, require_homing=False):
         self.driver = self.launch("tentacle_driver", "driver_node", "--ros-args", "-r", f"__ns:={NS}",
-                                  "-p", f"config:={self.cfg_path}", "-p", f"port:={self.link}", "-p", "require_homing:=false", *args)
+                                  "-p", f"config:={self.cfg_path}", "-p", f"port:={self.link}",
+                                  "-p", f"require_homing:={str(require_homing).lower()}", *args)
         if wait:
             assert self.change.wait_for_service(timeout_sec=30) and self.get.wait_for_service(timeout_sec=10), \
                 self.driver.output()
@@ -120,6 +123,11 @@ class Rig:
                 if st.name == "driver_node: lifecycle":
                     return st
         return None
+
+    def trigger(self, service: str):
+        client = self.ros.node.create_client(Trigger, f"{NODE}/{service}")
+        assert client.wait_for_service(timeout_sec=10), f"{NODE}/{service} not offered\n{self.driver.output()}"
+        return self._call(client, Trigger.Request(), service)
 
     def command(self, a: float, b: float):
         self.commands.publish(JointState(name=NAMES, position=[a, b]))
@@ -303,3 +311,105 @@ def test_invalid_transitions_are_answered_false_and_the_node_drives_on(rig):
         assert r.state() == "finalized" and r.driver.alive(), r.driver.output()
     assert "Traceback" not in r.driver.output()
     assert "driver_node: stopped (unconfigured); the port was closed already" in r.stop_driver()
+
+
+def test_estop_turns_every_torque_off_until_release_which_holds_where_the_servos_are(rig):
+    r = rig("hold")  # hold on exit: the e-stop's torque off is its own doing
+    r.start_bus()
+    r.start_driver()
+    seen = []
+    r.ros.node.create_subscription(Bool, f"{NS}/estop", lambda m: seen.append(m.data), qos_profile("estop"))
+    r.follow(0.5, -0.3)
+    assert [r.register(i, "Bus Watchdog") for i in r.cfg.ids] == [25, 25]  # 0.5 s armed while active
+    goal_current = round(250.0 * 0.01 / (4.1 / 2.3) / 2.69e-3)  # tension_limit_n x R^A / k_t, units
+    assert [r.register(i, "Goal Current") for i in r.cfg.ids] == [goal_current] * 2
+
+    answer = r.trigger("estop")
+    assert answer.success and "e-stop engaged (~/estop called): ID 1 torque off; ID 2 torque off" in answer.message
+    assert r.torque() == [False, False]
+    r.ros.wait_for(lambda: seen and seen[-1] is True, 10, "estop true latched by the driver")
+    goals = [r.register(i, "Goal Position") for i in r.cfg.ids]
+    r.command(-0.5, 0.5)
+    time.sleep(0.3)
+    assert r.torque() == [False, False] and [r.register(i, "Goal Position") for i in r.cfg.ids] == goals
+    r.ros.wait_for(lambda: any(st.name == "tentacle_driver: winch_1" and "e-stop engaged" in st.message
+                               for a in r.diags[-3:] for st in a.status), 10, "the e-stop on /diagnostics")
+    # activation is refused while it is engaged; a deactivate/activate cannot sneak torque back on
+    assert r.transition(Transition.TRANSITION_DEACTIVATE)
+    assert not r.transition(Transition.TRANSITION_ACTIVATE) and r.torque() == [False, False]
+    assert r.state() == "inactive"
+    assert "activate refused: e-stop engaged (~/estop called): call ~/release first" in r.driver.output()
+
+    # the bands move the chain while it is off: release holds it where it is then
+    with r.emu.lock:
+        r.emu.servo(1).position += 300.0
+    answer = r.trigger("release")
+    assert answer.success and "torque stays off until the driver is active" in answer.message, answer.message
+    r.ros.wait_for(lambda: seen[-1] is False, 10, "estop false published on release")
+    assert r.transition(Transition.TRANSITION_ACTIVATE), r.driver.output()
+    assert r.torque() == [True, True]
+    for i in r.cfg.ids:
+        assert abs(r.register(i, "Goal Position") - r.register(i, "Present Position")) <= 2
+    r.follow(0.1, 0.1)
+
+    # a button node's true on the topic does the same, active
+    button = r.ros.node.create_publisher(Bool, f"{NS}/estop", qos_profile("estop"))
+    button.publish(Bool(data=True))
+    r.ros.wait_for(lambda: r.torque() == [False, False], 10, "torque off after estop true on the topic")
+    answer = r.trigger("release")
+    assert answer.success and "ID 1 holding" in answer.message and "ID 2 holding" in answer.message, answer.message
+    assert r.torque() == [True, True]
+    r.follow(0.2, -0.1)
+    assert "Traceback" not in r.driver.output()
+
+
+def test_an_unhomed_driver_waits_torque_off_and_activates_once_homed(rig, monkeypatch, tmp_path):
+    monkeypatch.setenv("TENTAMORPH_HOME", str(tmp_path / "home"))
+    r = rig("disable")
+    r.start_bus()
+    r.start_driver(require_homing=True)
+    r.ros.wait_for(lambda: "not homed: no homing file" in r.driver.output(), 20, "the unhomed warning")
+    assert r.state() == "inactive" and r.torque() == [False, False]
+    assert "wind each tendon just taut by hand" in r.driver.output()
+    assert not r.transition(Transition.TRANSITION_ACTIVATE) and r.state() == "inactive"
+
+    # the lab turns each winch by hand until its tendon is just taut, then homes
+    with r.emu.lock:
+        taut = [r.emu.servo(i).position + d for i, d in zip(r.cfg.ids, (700.0, -450.0))]
+        for i, t in zip(r.cfg.ids, taut):
+            r.emu.servo(i).position = t
+    answer = r.trigger("home")
+    assert answer.success and answer.message.endswith("; activated"), answer.message
+    homing = tmp_path / "home" / "driver" / "rig.homing.yaml"
+    assert str(homing) in answer.message
+    assert [w.zero_offset for w in driver_config.load_homed(r.cfg_path)[0].winches] == \
+        pytest.approx(taut, abs=2)
+    assert r.state() == "active" and r.torque() == [True, True]
+    r.ros.wait_for(lambda: r.latest("winch_2") is not None and abs(r.latest("winch_1")) < 2e-3
+                   and abs(r.latest("winch_2")) < 2e-3, 15, "θ_A = 0 where it was homed")
+    r.follow(0.3, 0.2)
+
+
+def test_a_killed_driver_leaves_the_servos_stopped_by_their_bus_watchdog(rig):
+    r = rig("hold")
+    r.start_bus()
+    r.start_driver()
+    r.follow(0.0, 0.0)
+    far = 2.5  # rad: at 3 rad/s the move takes most of a second
+    r.command(far, -far)
+    r.ros.wait_for(lambda: r.register(1, "Moving") == 1, 5, "winch_1 moving")
+    r.driver.proc.kill()
+    r.driver.proc.wait(10)
+    time.sleep(1.5)  # the watchdog is 0.5 s
+    assert [r.register(i, "Bus Watchdog") for i in r.cfg.ids] == [-1, -1]
+    stopped = [r.register(i, "Present Position") for i in r.cfg.ids]
+    assert all(abs(r.register(i, "Goal Position") - p) <= 2 for i, p in zip(r.cfg.ids, stopped))
+    far_ticks = ZEROS[0] + far * 4096 / (2 * 3.141592653589793)
+    assert abs(stopped[0] - far_ticks) > 200, "winch_1 should have stopped short of its goal"
+    time.sleep(0.5)
+    assert [r.register(i, "Present Position") for i in r.cfg.ids] == stopped  # and stays stopped
+
+    # the next driver clears the fired watchdog and drives again
+    r.start_driver()
+    r.follow(0.2, -0.2)
+    assert [r.register(i, "Bus Watchdog") for i in r.cfg.ids] == [25, 25]

@@ -8,6 +8,8 @@ latched ``design`` (checked against the policy's) and ``goal``; publishes ``winc
 Services: ``~/start_episode`` (tentacle_interfaces/srv/StartEpisode) queues episodes (at
 most :data:`MAX_REPETITIONS` per request and :data:`MAX_QUEUED` waiting; more is refused at
 once), ``~/stop_episode`` (std_srvs/srv/Trigger) aborts the running one and drops the queue.
+The latched ``estop`` topic (std_msgs/Bool) true does the same and refuses new episodes until
+it reads false (the driver's ``~/release``).
 No request and no error of the policy module ends the node: a policy that fails (NaN, a
 wrong shape, an exception of any type) aborts its episode with the error as the reason, and
 the winches hold.
@@ -51,6 +53,7 @@ from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 from tentacle_interfaces.msg import Episode as EpisodeMsg
 from tentacle_interfaces.msg import TendonDesign as TendonDesignMsg
@@ -162,6 +165,8 @@ class PolicyNode(Node):
         self.create_subscription(PointStamped, "end_effector", self.on_end_effector, qos("end_effector"))
         self.create_subscription(TendonDesignMsg, "design", self.on_design, qos("design"))
         self.create_subscription(PointStamped, "goal", self.on_goal, qos("goal"))
+        self.estop = False  # the latched estop topic's last value: true refuses and aborts episodes
+        self.create_subscription(Bool, "estop", self.on_estop, qos("estop"))
         self.create_service(StartEpisode, "~/start_episode", self.on_start_episode)
         self.create_service(Trigger, "~/stop_episode", self.on_stop_episode)
         tick = self.timing.step_period_s if self.timing.step_period_s > 0 else SETTLE_TICK_S
@@ -272,9 +277,25 @@ class PolicyNode(Node):
                 return g
         return self.artifact.goal_region[0]
 
+    def on_estop(self, msg: Bool):
+        """An e-stop aborts the running episode and drops the queue: the operator stopped it all."""
+        engaged, self.estop = bool(msg.data), bool(msg.data)
+        if not engaged:
+            self.get_logger().info("e-stop released: episodes may start again")
+            return
+        dropped = self.queued
+        self.queue.clear()
+        if self.episode is not None:
+            self._end(ABORTED, math.nan, "e-stop engaged: torque off")
+        self.get_logger().warning(f"e-stop engaged: {dropped} queued episode(s) dropped; new ones refused "
+                                  "until it is released")
+
     # -- services -----------------------------------------------------------------------
     def on_start_episode(self, request, response):
         response.first_episode_id = 0
+        if self.estop:
+            response.success, response.message = False, "refused: e-stop engaged (the driver's ~/release clears it)"
+            return response
         if not self._may_command():
             response.success, response.message = False, f"refused: {self.design_state}"
             return response
