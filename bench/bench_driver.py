@@ -56,7 +56,7 @@ def run(baud: int, seconds: float) -> dict:
             assert emu.stdout.readline().strip() == "ready"
             cfg = driver_config.load(REPO / DEFAULT_DRIVER)
             cfg = driver_config.dataclasses.replace(cfg, port=link, baudrate=baud, command_timeout=5.0)
-            core = DriverCore(cfg, [[-6.0, 6.0], [-6.0, 6.0]])
+            core = DriverCore(cfg, [[-6.0, 6.0], [-6.0, 6.0]], [0.01, 0.01])
             core.open()
             latencies, busy = [], []
             seen = [None]
