@@ -23,6 +23,8 @@ setup(
     entry_points={
         'console_scripts': [
             'driver_node = tentacle_driver.driver_node:main',
+            'setup = tentacle_driver.setup_cli:main',
+            'tentacle-driver = tentacle_driver.setup_cli:main',
         ],
     },
 )

@@ -9,8 +9,9 @@ pipe to the node, one request a line and one answer a line:
 
     child -> parent, once: ``port <path>`` (the pty is open and answered) | ``error <why>``
     ``shaft positions`` | ``shaft goals`` -> ``ok <ticks> ...``  (each servo's true shaft
-        angle, or its goal, in ID order, advanced to now)
-    ``currents <A> ...`` -> ``ok``                            (the load: Present Current, ID order)
+        angle, or its goal, advanced to now, in the order of the IDs the bus was made with:
+        wiring order, whatever IDs set-id gave the servos since)
+    ``currents <A> ...`` -> ``ok``                            (the load, the same order)
     ``fault <command>`` -> ``ok <what was done>`` | ``error <why>``
 
 It stops with the node, silently (:mod:`tentacle_sim.child`), and closes its pty as it goes,
@@ -99,8 +100,9 @@ def _answer(emu, ids, load, line: str) -> str:
     verb, _, rest = line.strip().partition(" ")
     if verb == "shaft":
         with emu.lock:
-            servos = [emu.servo(i) for i in ids]  # each advanced to now
-            return "ok " + " ".join(repr(float(s.goal if rest == "goals" else s.position)) for s in servos)
+            emu.advance_now()
+            # by unit, in wiring order: a servo whose ID was changed still winds its winch
+            return "ok " + " ".join(repr(float(s.goal if rest == "goals" else s.position)) for s in emu.units)
     if verb == "currents":
         table = dict(zip(ids, (float(v) for v in rest.split())))
         if load is not None:

@@ -15,7 +15,13 @@ Prints ``bus_emulator: port <path>`` once the pty is open; point the driver at i
     link (string): also make this path a symlink to the pty ('' for none).
     boot_time_s (double): silence after REBOOT (default 0.05 s).
     faults (string[]): fault commands applied at start, e.g. ``['late 2 0.002']``.
-    seed (int): for the corruption faults.
+    seed (int): for the corruption faults and ``initial_angles: random``.
+    initial_angles (string): ``config`` (default): each shaft starts at its config zero
+        offset, the winch at θ_A = 0 with its tendon just taut; ``random``: an unhomed rig,
+        each winch's θ_A = 0 (and the shaft's start) at a seeded random angle in 0..4095
+        ticks, which the driver's config does not know until it is homed. With
+        ``-p baudrate:=57600`` this is a factory-fresh rig (servos at 57,600 bps, the IDs as
+        configured).
     design_file (string): design YAML, overrides the driver config's ``design`` ('' keeps it).
     build_file (string): design YAML of the true build (e.g. written by ``emulation-build``);
         '' = the design itself. Same M and N as the design.
@@ -38,11 +44,12 @@ node (:mod:`tentacle_sim.child`). Emulation only: no product node uses it.
 Faults on command: publish a fault command (std_msgs/String) to ``~/fault``, e.g.
 ``offline 2``, ``online 2``, ``hardware_error 1 0x20``, ``late 2 0.005``, ``corrupt 0.1``,
 ``corrupt_next 3`` (see :data:`tentacle_sim.emulator.FAULT_COMMANDS`).
-The servos start at their zero offsets (winches at θ_A = 0).
+The servos start with the winches at θ_A = 0 (see ``initial_angles``).
 """
 from __future__ import annotations
 
 import os
+import random
 import sys
 
 from rclpy.node import Node
@@ -58,6 +65,7 @@ from tentacle_ros.node_main import spin_node
 from tentacle_ros.params import declare
 
 from tentacle_driver import config as driver_config
+from tentacle_driver import control_table as ct
 from .bus_process import BusProcess
 from .chain_process import ChainProcess
 from .physical_chain import NonIdealities
@@ -86,7 +94,10 @@ class BusEmulatorNode(Node):
         boot = declare(self, "boot_time_s", 0.05, "silence after REBOOT", unit="s", minimum=0.0, maximum=60.0)
         faults = declare(self, "faults", [""], "fault commands applied at start, e.g. 'late 2 0.002' ('' = none)",
                          item_type=str)
-        seed = declare(self, "seed", 0, "seed of the corruption faults", minimum=0)
+        seed = declare(self, "seed", 0, "seed of the corruption faults and of random initial_angles", minimum=0)
+        initial_angles = declare(self, "initial_angles", "config", (
+            "where each winch's tendon is just taut, the shaft's start: 'config' (the config's zero offsets) "
+            "or 'random' (unhomed: a seeded angle in one turn)"))
         design_file = declare(self, "design_file", "", "design YAML, overrides the config's design ('' keeps it)")
         build_file = declare(self, "build_file", "", "design YAML of the true build ('' = the design itself)")
         chain_file = declare(self, "physical_chain", "", (
@@ -100,6 +111,12 @@ class BusEmulatorNode(Node):
         build_file = str(driver_config.resolve_design(build_file, "build_file")) if build_file else ""
         chain_file = str(resolve_input(chain_file, *EMULATION, field="physical_chain")) if chain_file else ""
         zeros = {w.servo_id: w.zero_offset for w in cfg.winches}
+        if initial_angles == "random":
+            # unhomed winches: the tendons are just taut at shaft angles nobody measured yet
+            rng = random.Random(seed)
+            zeros = {i: rng.randrange(ct.TICKS_PER_REV) for i in zeros}
+        elif initial_angles != "config":
+            raise ValueError(f"initial_angles: must be 'config' or 'random', got {initial_angles!r}")
         design = _design("design_file" if design_file else "design", design_path)
         build = _design("build_file", build_file) if build_file else design
         if (build.num_winches, build.num_joints) != (design.num_winches, design.num_joints):
@@ -107,7 +124,7 @@ class BusEmulatorNode(Node):
                              f"the design has M={design.num_winches}, N={design.num_joints}")
         if design.num_winches != cfg.num_winches:
             raise ValueError(f"design: {design.num_winches} winches, but the config has {cfg.num_winches} servos")
-        args = (cfg.ids, [w.zero_offset for w in cfg.winches], [w.direction for w in cfg.winches], cfg.model)
+        args = (cfg.ids, [zeros[i] for i in cfg.ids], [w.direction for w in cfg.winches], cfg.model)
         # a real servo answers in microseconds whatever its load or the host does: the chain
         # (ideal or physical) and the bus each run in a process of their own, so that neither a
         # solver nor rclpy (whose publish holds the GIL while the middleware blocks) ever shares
@@ -129,7 +146,8 @@ class BusEmulatorNode(Node):
                 os.unlink(self.link)
             os.symlink(port, self.link)
         print(f"bus_emulator: port {port}" + (f" (link {self.link})" if self.link else ""), flush=True)
-        self.get_logger().info(f"servos {cfg.ids} ({cfg.model}) at {baudrate} bit/s on {port}")
+        self.get_logger().info(f"servos {cfg.ids} ({cfg.model}) at {baudrate} bit/s on {port}, "
+                               f"shafts at {[zeros[i] for i in cfg.ids]} ticks ({initial_angles})")
         self.create_subscription(String, "~/fault", self.on_fault, 10)
         self.names = joint_names(build.num_joints)
         self.truth_pub = self.create_publisher(JointState, "true_joint_states", qos_profile("true_joint_states"))

@@ -264,3 +264,52 @@ class PacketParser:
 def wire_time(num_bytes: int, baudrate: int) -> float:
     """Seconds a UART needs for ``num_bytes`` at ``baudrate`` (8N1: 10 bits a byte)."""
     return num_bytes * 10.0 / baudrate
+
+
+_OVERSAMPLING = 16  # samples a bit, as a UART receiver takes them
+
+
+def collide(frames, baudrate: int) -> bytes:
+    """What a UART receives when several devices transmit at once on the half-duplex line.
+
+    The line is idle high; any device driving a 0 pulls it low (wired-AND), so the frames'
+    bit streams (8N1: start bit 0, 8 data bits LSB first, stop bit 1) combine bitwise.
+    The receiver resynchronises on each falling edge, samples every bit at its middle and
+    delivers a byte with a bad stop bit as 0x00 (Linux, raw mode, a framing error).
+
+    Args:
+        frames: sequence of ``(start, data)``: each device's start time, s (relative to
+            one another), and its bytes.
+        baudrate: bit/s of every device and of the receiver.
+
+    Returns:
+        The bytes received, in order (identical frames with a skew under half a bit come
+        through intact; anything else is garbled).
+    """
+    frames = [(float(t), bytes(d)) for t, d in frames]
+    t0 = min(t for t, _ in frames)
+    per_bit = _OVERSAMPLING
+    offsets = [round((t - t0) * baudrate * per_bit) for t, _ in frames]
+    total = max(o + 10 * per_bit * len(d) for o, (_, d) in zip(offsets, frames)) + 2 * per_bit
+    line = bytearray(b"\x01" * total)
+    zeros = bytes(per_bit)
+    for offset, (_, data) in zip(offsets, frames):
+        for n, byte in enumerate(data):
+            base = offset + 10 * per_bit * n
+            for bit in range(9):  # start bit, then the data bits; the stop bit is idle high
+                if bit == 0 or not (byte >> (bit - 1)) & 1:
+                    at = base + bit * per_bit
+                    line[at:at + per_bit] = zeros
+    out = bytearray()
+    i, half = 0, per_bit // 2
+    while True:
+        i = line.find(0, i)
+        if i < 0 or i + 9 * per_bit + half >= total:
+            return bytes(out)
+        if line[i + half]:  # a glitch shorter than half a bit: no start bit
+            i += 1
+            continue
+        byte = sum(line[i + half + b * per_bit] << (b - 1) for b in range(1, 9))
+        stop = line[i + half + 9 * per_bit]
+        out.append(byte if stop else 0)
+        i += half + 9 * per_bit  # look for the next start bit from the stop bit's middle

@@ -15,6 +15,18 @@ Semantics taken from the e-manual and modelled here:
 * Extended position mode counts turns; a reboot (and a mode change) keeps only the
   angle within one turn, as the firmware does: Present Position restarts in 0..4095
   (plus Homing Offset).
+* Bus Watchdog (98, 1..127 x 20 ms) watches only while Torque Enable is 1: once no
+  instruction packet reached the servo (addressed to it, or broadcast) for longer than
+  that, the servo stops where it is (goal := present, velocity 0, as with a zero profile),
+  Bus Watchdog reads -1, and a write to Goal PWM / Current / Velocity / Position is a data
+  range error until 0 is written to Bus Watchdog. Emulator choices where the manual is
+  silent: the host cannot write -1 itself, and while the error stands only 0 is accepted.
+* Current-based position control (mode 5, multi-turn like mode 4): |Goal Current| caps
+  the motor current. A tendon load that needs more than the cap to wind further stalls the
+  shaft there; a load above the cap back-drives it (at the motor's speed-torque slope:
+  no-load speed x excess / stall current) until the load is down to the cap. Present
+  Current then saturates at the cap, and the overload error never comes (the motor never
+  draws more than the cap).
 * Hardware errors (Hardware Error Status, 70) that are enabled in Shutdown (63) turn
   torque off and latch until REBOOT; every status packet then carries the Alert bit.
   A persistent load above the stall current for 1 s raises the overload error.
@@ -28,6 +40,10 @@ from . import protocol as p
 
 _T = ct.BY_NAME
 _STEP = 0.001  # s, integration step of the motion
+WATCHDOG_UNIT_S = 0.020  # Bus Watchdog(98) unit
+WATCHDOG_ERROR = -1      # Bus Watchdog(98) after it fired
+GOAL_ITEMS = ("Goal PWM", "Goal Current", "Goal Velocity", "Goal Position")
+CURRENT_BASED_POSITION_MODE = 5
 
 
 class EmulatedServo:
@@ -116,6 +132,7 @@ class EmulatedServo:
         self._overload_since = None
         self._last = now
         self._boot_time = now
+        self._last_heard = now
         self.velocity = 0.0          # ticks/s
         # Present Position = position + turn_base + Homing Offset; after boot it is in 0..4095
         self.turn_base = -TICKS * math.floor(self.position / TICKS)
@@ -148,10 +165,34 @@ class EmulatedServo:
         amax = ct.acceleration_units_to_ticks_s2(acc_units) if acc_units else math.inf
         return vmax, amax
 
+    def heard(self, now: float):
+        """An instruction packet for this servo (or broadcast) arrived at ``now`` (s)."""
+        self._last_heard = max(self._last_heard, now)
+
+    def watchdog_deadline(self):
+        """Bus clock time (s) at which Bus Watchdog fires without another packet, or None."""
+        units = self.get("Bus Watchdog")
+        if not self.torque_on or units <= 0:
+            return None
+        return self._last_heard + units * WATCHDOG_UNIT_S
+
     def advance(self, now: float):
-        """Move along the profile up to ``now`` (s) and refresh the Present items."""
-        dt_total = now - self._last
-        if dt_total <= 0:
+        """Move along the profile up to ``now`` (s), the Bus Watchdog firing on the way."""
+        deadline = self.watchdog_deadline()
+        if deadline is not None and deadline < now:
+            self._move(max(deadline, self._last))
+            self._watchdog_stop()
+        self._move(now)
+
+    def _watchdog_stop(self):
+        # stop at once (profile treated as 0): hold the present angle
+        self.goal = self.position
+        self.velocity = 0.0
+        self._set("Goal Position", round(self.position + self.turn_base) + self.get("Homing Offset"))
+        self._set("Bus Watchdog", WATCHDOG_ERROR)
+
+    def _move(self, now: float):
+        if now - self._last <= 0:
             return
         moving = self.torque_on and self.mode_follows_position()
         if moving:
@@ -159,13 +200,37 @@ class EmulatedServo:
             t = self._last
             while t < now - 1e-12:
                 dt = min(_STEP, now - t)
-                self._step(dt, vmax, amax)
+                if not self._current_capped(dt):
+                    self._step(dt, vmax, amax)
                 t += dt
         else:
             self.velocity = 0.0
         self._check_overload(now)
         self._last = now
         self._refresh(now)
+
+    def current_cap_a(self) -> float:
+        """The motor current the firmware allows, A: |Goal Current| in mode 5, else inf."""
+        if self.mem[11] != CURRENT_BASED_POSITION_MODE:
+            return math.inf
+        return abs(self.get("Goal Current")) * self.spec.current_unit_a
+
+    def _current_capped(self, dt: float) -> bool:
+        """Mode 5 against the tendon load over ``dt`` s: True if the cap decided the motion."""
+        cap, load = self.current_cap_a(), self.load_current_a
+        if abs(load) < cap:
+            return False
+        winding = math.copysign(1.0, load)  # the sense the load resists
+        excess = abs(load) - cap
+        if excess > 0.0:
+            speed = min(1.0, excess / self.spec.stall_current_a) * self.spec.no_load_speed_rpm / 60.0 * TICKS
+            self.velocity = -winding * speed
+            self.position += self.velocity * dt
+            return True
+        if (self.goal - self.position) * winding > 0.0:
+            self.velocity = 0.0  # stalled: the cap is all the load gets
+            return True
+        return False
 
     def mode_follows_position(self) -> bool:
         return self.mem[11] in (3, 4, 5)
@@ -190,7 +255,8 @@ class EmulatedServo:
             self.position += step  # includes overshooting a goal that came too close to stop for
 
     def _check_overload(self, now: float):
-        if not self.torque_on or abs(self.load_current_a) < self.spec.stall_current_a:
+        drawn = min(abs(self.load_current_a), self.current_cap_a())
+        if not self.torque_on or drawn < self.spec.stall_current_a:
             self._overload_since = None
             return
         if self._overload_since is None:
@@ -208,7 +274,8 @@ class EmulatedServo:
     def present_current_units(self) -> int:
         if not self.torque_on:
             return 0
-        units = round(self.load_current_a / self.spec.current_unit_a)
+        cap = self.current_cap_a()
+        units = round(max(-cap, min(cap, self.load_current_a)) / self.spec.current_unit_a)
         return max(-32768, min(32767, units))
 
     def _refresh(self, now: float):
@@ -290,6 +357,11 @@ class EmulatedServo:
             return p.ERR_DATA_LIMIT
         if name == "Goal PWM" and abs(value) > cur("PWM Limit"):
             return p.ERR_DATA_LIMIT
+        if name in GOAL_ITEMS and self.get("Bus Watchdog") == WATCHDOG_ERROR:
+            return p.ERR_DATA_RANGE  # read-only until Bus Watchdog is cleared (e-manual)
+        if name == "Bus Watchdog" and (value == WATCHDOG_ERROR or
+                                       (value and self.get("Bus Watchdog") == WATCHDOG_ERROR)):
+            return p.ERR_DATA_RANGE  # only the firmware sets -1; only 0 clears it
         if name == "Torque Enable" and value == 1 and self.hardware_error:
             return p.ERR_RESULT_FAIL  # only REBOOT re-enables torque after a shutdown
         return p.ERR_NONE
