@@ -321,7 +321,7 @@ class BusEmulator:
                 for k in hearing:  # what the Bus Watchdog counts as communication
                     if event.packet_id in (p.BROADCAST_ID, self.units[k].servo_id):
                         self.units[k].heard(end_of_instruction)
-                replies = self._execute(event, hearing, baud, end_of_instruction)
+                replies = self._execute(event, host_baud, end_of_instruction)
         self._bus_free_at = self._send(replies, end_of_instruction, baud)
 
     def _delay(self, k: int) -> float:
@@ -393,8 +393,11 @@ class BusEmulator:
             return []
         return _one(k, p.status_packet(s.servo_id if servo_id is None else servo_id, error | s.alert(), params))
 
-    def _execute(self, pk: p.Packet, hearing: list, baud: int, now: float):
+    def _execute(self, pk: p.Packet, host_baud, now: float):
+        """The replies to instruction ``pk`` (host at ``host_baud``, None: unknown), executed at ``now``."""
         inst, params, target = pk.instruction, pk.params, pk.packet_id
+        hearing = self._hearing(host_baud, now)
+        baud = host_baud or self.units[0].baudrate
         if inst in (p.SYNC_READ, p.FAST_SYNC_READ, p.SYNC_WRITE, p.BULK_READ, p.FAST_BULK_READ, p.BULK_WRITE):
             if target != p.BROADCAST_ID:
                 return self._together(baud, [self._status(k, p.ERR_INSTRUCTION)
