@@ -134,3 +134,13 @@ def test_set_id_refuses_an_id_in_use_and_bad_arguments_exit_2(rig, tmp_path):
                         (("torque", "--port", port, "--id", "1", "maybe"), "state")):
         bad = cli(*args)
         assert bad.returncode == 2 and field in bad.stderr, (args, bad.stderr)
+
+
+def test_mismatch_hint_says_where_the_servos_are_and_the_set_baud_that_fixes_it(rig):
+    from tentacle_driver.scan import mismatch_hint
+
+    port = rig((1,), 57600)
+    hint = mismatch_hint(port, 1_000_000, [1, 2])
+    assert hint == (f"no servo answered at 1000000 bps; found id=1 at 57600 bps: run tentacle-driver set-baud "
+                    f"--port {port} --id 1 --baud 1000000 (and IDs [2] are expected: tentacle-driver set-id)")
+    assert mismatch_hint(port, 57600, [1]).startswith("no servo answered at 57600 bps, nor at any other rate")
