@@ -26,6 +26,8 @@ setup(
         'console_scripts': [
             'sim_node = tentacle_sim.sim_node:main',
             'bus_emulator = tentacle_sim.emulator_node:main',
+            'fault = tentacle_sim.fault_cli:main',
+            'tentacle-emulator-fault = tentacle_sim.fault_cli:main',
             'emulation-build = tentacle_sim.physical_chain:main',
             'render_publisher = tentacle_sim.render_node:main',
             'tentacle-vision-render = tentacle_sim.render_cli:main',

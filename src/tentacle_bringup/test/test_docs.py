@@ -48,6 +48,15 @@ COMMANDS = {
     "ros2 run tentacle_sim bus_emulator": "src/tentacle_driver/test/test_driver_node.py::test_driver_node_with_emulator",
     "ros2 run tentacle_driver driver_node":
         "src/tentacle_driver/test/test_lifecycle_driver.py::test_lifecycle_states_on_the_servos",
+    "tentacle-driver scan":
+        "src/tentacle_driver/test/test_setup_cli.py::test_scan_finds_every_servo_at_its_own_baud_and_nothing_elsewhere",
+    "ros2 run tentacle_driver setup scan":
+        "src/tentacle_driver/test/test_setup_cli.py::test_scan_finds_every_servo_at_its_own_baud_and_nothing_elsewhere",
+    **{f"tentacle-driver {sub}":
+       "src/tentacle_driver/test/test_setup_cli.py::test_factory_fresh_servo_set_id_set_baud_torque_reboot_factory_reset"
+       for sub in ("set-id", "set-baud", "torque", "reboot", "factory-reset")},
+    "tentacle-emulator-fault":
+        "src/tentacle_sim/test/test_emulator_factory_state.py::test_factory_state_57600_and_random_initial_angles",
     "emulation-build build":
         "src/tentacle_sim/test/test_physical_chain.py::test_build_command_writes_the_build_with_its_provenance",
     # tentacle_vision
@@ -98,6 +107,7 @@ COMMANDS = {
     "python bench/bench_sim_node.py": "help",
     "python bench/bench_vision.py": "help",
     "python bench/bench_driver.py": "help",
+    "python bench/bench_estop.py": "help",
     "python bench/bench_rig_under_load.py": "help",
     "python bench/bench_env.py": "help",
     "python bench/bench_ppo_pendulum.py": "help",

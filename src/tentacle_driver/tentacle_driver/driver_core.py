@@ -38,7 +38,7 @@ from tentacle_model.commands import CommandError, clamp_to_limits, parse_winch_c
 from tentacle_model.names import winch_names
 
 from . import control_table as ct
-from . import safety
+from . import safety, scan
 from .config import DriverConfig, goal_current_a
 from .transport import BusPort, RoundTrips, TimedPacketHandler, check_latency_timer, read_latency_timer_ms, reply_floor_ms
 
@@ -205,8 +205,11 @@ class DriverCore:
             if self.port_problem:
                 raise DriverError(self.port_problem)
             if not any(s.online for s in self.servos):
-                raise DriverError("no servo answered: " + "; ".join(
-                    f"ID {s.servo_id}: {s.problem}" for s in self.servos))
+                silent = "; ".join(f"ID {s.servo_id}: {s.problem}" for s in self.servos)
+                self.close()  # the scan opens the port itself
+                # "There is no status packet!" alone does not say a factory-fresh servo is at 57,600
+                raise DriverError(f"no servo answered ({silent}); "
+                                  + scan.mismatch_hint(self.config.port, self.config.baudrate, self.config.ids))
         except DriverError:
             self.close()
             raise

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import os
 
-from dynamixel_sdk import COMM_RX_CORRUPT, COMM_SUCCESS, PacketHandler, PortHandler
+from dynamixel_sdk import COMM_RX_CORRUPT, COMM_RX_TIMEOUT, COMM_SUCCESS, PacketHandler, PortHandler
 
 from . import control_table as ct
 
@@ -99,9 +99,13 @@ def set_baud(port: PortHandler, baudrate: int) -> bool:
         return False
 
 
-def ping(port: PortHandler, ph: PacketHandler, servo_id: int, baudrate: int):
-    """(Servo or None, comm result) of one unicast PING at the port's present rate."""
-    model, comm, _ = ph.ping(port, servo_id)
+def ping(port: PortHandler, ph: PacketHandler, servo_id: int, baudrate: int, tries: int = 1):
+    """(Servo or None, comm result) of a unicast PING at the port's present rate, asked up to
+    ``tries`` times while its status packet is lost or garbled (a busy host, a noisy cable)."""
+    for _ in range(tries):
+        model, comm, _ = ph.ping(port, servo_id)
+        if comm not in (COMM_RX_TIMEOUT, COMM_RX_CORRUPT):
+            break
     if comm != COMM_SUCCESS:
         return None, comm
     firmware, comm2, _ = ph.read1ByteTxRx(port, servo_id, ct.address("Firmware Version"))
@@ -146,7 +150,7 @@ def find_baud(port: PortHandler, ph: PacketHandler, servo_id: int, bauds=DYNAMIX
     order = [b for b in LIKELY_FIRST if b in bauds] + [b for b in bauds if b not in LIKELY_FIRST]
     for baud in order:
         if set_baud(port, baud):
-            servo, _ = ping(port, ph, servo_id, baud)
+            servo, _ = ping(port, ph, servo_id, baud, tries=2)
             if servo is not None:
                 return servo
     return None

@@ -17,7 +17,7 @@ import argparse
 import sys
 import time
 
-from dynamixel_sdk import PacketHandler
+from dynamixel_sdk import COMM_RX_CORRUPT, COMM_RX_TIMEOUT, PacketHandler
 
 from . import control_table as ct
 from . import scan as bus
@@ -98,6 +98,14 @@ def parser() -> argparse.ArgumentParser:
     return top
 
 
+# A status packet lost or garbled on the wire (a busy host, a noisy cable): a read or a write of
+# a value is asked again; a write that moves the servo elsewhere (ID, baud) and the reboot and
+# reset instructions are instead checked by pinging the servo where it should now be.
+LOST_REPLY = (COMM_RX_TIMEOUT, COMM_RX_CORRUPT)
+ATTEMPTS = 3
+MOVES_THE_SERVO = ("ID", "Baud Rate")
+
+
 class Session:
     """The port and packet handler of one command; ``find`` locates a servo's baud rate."""
 
@@ -121,13 +129,18 @@ class Session:
     def answers(self, servo_id: int, baud: int) -> bus.Servo | None:
         if not bus.set_baud(self.port, baud):
             return None
-        return bus.ping(self.port, self.ph, servo_id, baud)[0]
+        return bus.ping(self.port, self.ph, servo_id, baud, tries=3)[0]
 
     def write(self, servo_id: int, item: str, value: int, what: str):
         """Write one item; Failed naming the servo's error (EEPROM locked: say how to unlock)."""
         it = ct.BY_NAME[item]
         writer = {1: self.ph.write1ByteTxRx, 2: self.ph.write2ByteTxRx, 4: self.ph.write4ByteTxRx}[it.size]
-        comm, error = writer(self.port, servo_id, it.address, value & ((1 << 8 * it.size) - 1))
+        for _ in range(ATTEMPTS):
+            comm, error = writer(self.port, servo_id, it.address, value & ((1 << 8 * it.size) - 1))
+            if comm not in LOST_REPLY:
+                break
+            if item in MOVES_THE_SERVO:
+                return  # it may have taken it and answered where we no longer listen: the caller verifies
         if comm != 0:
             raise Failed(f"ID {servo_id}: {what}: {self.ph.getTxRxResult(comm)}")
         if error & 0x7F == ACCESS_ERROR and it.area == ct.EEPROM:
@@ -137,7 +150,10 @@ class Session:
 
     def read(self, servo_id: int, item: str) -> int:
         it = ct.BY_NAME[item]
-        data, comm, error = self.ph.readTxRx(self.port, servo_id, it.address, it.size)
+        for _ in range(ATTEMPTS):
+            data, comm, error = self.ph.readTxRx(self.port, servo_id, it.address, it.size)
+            if comm not in LOST_REPLY:
+                break
         if comm != 0 or error & 0x7F:
             raise Failed(f"ID {servo_id}: cannot read {item}({it.address}): "
                          f"{self.ph.getTxRxResult(comm) if comm else self.ph.getRxPacketError(error)}")
@@ -227,7 +243,7 @@ def cmd_torque(s: Session, args) -> int:
 def cmd_reboot(s: Session, args) -> int:
     servo = s.find(args.id)
     comm, error = s.ph.reboot(s.port, args.id)
-    if comm != 0:
+    if comm != 0 and comm not in LOST_REPLY:  # a lost status packet: the ping below tells
         raise Failed(f"ID {args.id}: reboot: {s.ph.getTxRxResult(comm)}")
     if s.wait_for(args.id, servo.baudrate) is None:
         raise Failed(f"ID {args.id}: rebooted, but silent for {BOOT_WAIT_S:g} s at {servo.baudrate} bps")
@@ -260,7 +276,7 @@ def cmd_factory_reset(s: Session, args) -> int:
                      f"two would collide; disconnect it, or reset with --keep id")
     bus.set_baud(s.port, servo.baudrate)
     comm, error = s.ph.factoryReset(s.port, args.id, KEEP_OPTION[args.keep])
-    if comm != 0 or error & 0x7F:
+    if (comm != 0 and comm not in LOST_REPLY) or (comm == 0 and error & 0x7F):
         raise Failed(f"ID {args.id}: factory reset: "
                      f"{s.ph.getTxRxResult(comm) if comm else s.ph.getRxPacketError(error)}")
     if s.wait_for(after_id, after_baud) is None:

@@ -48,6 +48,7 @@ FAULT_COMMANDS = {
     "online ID": "it is back (it kept its state)",
     "hardware_error ID BITS": "latch Hardware Error Status bits, e.g. 0x20 overload",
     "late ID SECONDS": "add SECONDS before each reply of the servo (0 clears)",
+    "turn ID TICKS": "turn the horn by hand to TICKS (true shaft angle; refused while torque is on)",
     "corrupt PROBABILITY": "flip one byte of each status packet with this probability",
     "corrupt_next N": "flip one byte in each of the next N status packets",
 }
@@ -177,6 +178,18 @@ class BusEmulator:
             for k in self._require(servo_id):
                 (self.offline.add if offline else self.offline.discard)(k)
 
+    def turn_by_hand(self, servo_id: int, ticks: float):
+        """Set the true shaft angle (ticks), as a hand turning the horn: only with torque off
+        (a torqued servo holds against a hand); Present Position follows at the next read."""
+        with self._lock:
+            units = [self.units[k] for k in self._require(servo_id)]
+            if any(s.torque_on for s in units):
+                raise ValueError(f"turn: ID {servo_id} has torque on: a hand cannot turn its horn")
+            self._advance(time.monotonic())
+            for s in units:
+                s.position = float(ticks)
+                s.velocity = 0.0
+
     def raise_hardware_error(self, servo_id: int, bits: int):
         with self._lock:
             units = self._require(servo_id)
@@ -212,7 +225,8 @@ class BusEmulator:
             except (IndexError, ValueError):
                 raise ValueError(f"fault command {text!r}: {what} must be a {kind.__name__}") from None
 
-        expected = {"offline": 1, "online": 1, "hardware_error": 2, "late": 2, "corrupt": 1, "corrupt_next": 1}
+        expected = {"offline": 1, "online": 1, "hardware_error": 2, "late": 2, "corrupt": 1, "corrupt_next": 1,
+                    "turn": 2}
         if verb not in expected:
             raise ValueError(f"fault command {text!r}: unknown verb {verb!r}; known: " + "; ".join(FAULT_COMMANDS))
         if len(args) != expected[verb]:
@@ -223,6 +237,8 @@ class BusEmulator:
             self.raise_hardware_error(arg(0, int, "ID"), arg(1, int, "BITS"))
         elif verb == "late":
             self.set_reply_delay(arg(0, int, "ID"), arg(1, float, "SECONDS"))
+        elif verb == "turn":
+            self.turn_by_hand(arg(0, int, "ID"), arg(1, float, "TICKS"))
         elif verb == "corrupt":
             self.set_corruption(arg(0, float, "PROBABILITY"))
         else:

@@ -18,10 +18,10 @@ Prints ``bus_emulator: port <path>`` once the pty is open; point the driver at i
     seed (int): for the corruption faults and ``initial_angles: random``.
     initial_angles (string): ``config`` (default): each shaft starts at its config zero
         offset, the winch at θ_A = 0 with its tendon just taut; ``random``: an unhomed rig,
-        each winch's θ_A = 0 (and the shaft's start) at a seeded random angle in 0..4095
-        ticks, which the driver's config does not know until it is homed. With
-        ``-p baudrate:=57600`` this is a factory-fresh rig (servos at 57,600 bps, the IDs as
-        configured).
+        each winch's θ_A = 0 at a seeded random angle in 0..4095 ticks, which the driver's
+        config does not know until it is homed, and its shaft unwound (tendon slack) by
+        100..1023 ticks from there, as assembled. With ``-p baudrate:=57600`` this is a
+        factory-fresh rig (servos at 57,600 bps, the IDs as configured).
     design_file (string): design YAML, overrides the driver config's ``design`` ('' keeps it).
     build_file (string): design YAML of the true build (e.g. written by ``emulation-build``);
         '' = the design itself. Same M and N as the design.
@@ -43,8 +43,11 @@ node (:mod:`tentacle_sim.child`). Emulation only: no product node uses it.
 
 Faults on command: publish a fault command (std_msgs/String) to ``~/fault``, e.g.
 ``offline 2``, ``online 2``, ``hardware_error 1 0x20``, ``late 2 0.005``, ``corrupt 0.1``,
-``corrupt_next 3`` (see :data:`tentacle_sim.emulator.FAULT_COMMANDS`).
-The servos start with the winches at θ_A = 0 (see ``initial_angles``).
+``corrupt_next 3``, ``turn 1 2048`` (see :data:`tentacle_sim.emulator.FAULT_COMMANDS`), and
+``taut 1``: a person's hand turning winch 1 (torque off) until its tendon is just taut, as
+when homing (the true zero, to within about 10 ticks). ``tentacle-emulator-fault 'taut 1'``
+publishes one from a shell.
+The servos start with the winches at θ_A = 0 unless ``initial_angles`` is ``random``.
 """
 from __future__ import annotations
 
@@ -111,12 +114,18 @@ class BusEmulatorNode(Node):
         build_file = str(driver_config.resolve_design(build_file, "build_file")) if build_file else ""
         chain_file = str(resolve_input(chain_file, *EMULATION, field="physical_chain")) if chain_file else ""
         zeros = {w.servo_id: w.zero_offset for w in cfg.winches}
+        starts = dict(zeros)
+        self._hand = random.Random(seed + 1)  # the lab's hand feeling for "just taut" (fault 'taut ID')
         if initial_angles == "random":
-            # unhomed winches: the tendons are just taut at shaft angles nobody measured yet
+            # unhomed winches: each tendon is just taut at a shaft angle nobody measured yet, and
+            # as assembled it is slack, unwound by up to a quarter turn from there
             rng = random.Random(seed)
             zeros = {i: rng.randrange(ct.TICKS_PER_REV) for i in zeros}
+            senses = {w.servo_id: w.direction for w in cfg.winches}
+            starts = {i: zeros[i] - senses[i] * rng.randrange(100, ct.TICKS_PER_REV // 4) for i in zeros}
         elif initial_angles != "config":
             raise ValueError(f"initial_angles: must be 'config' or 'random', got {initial_angles!r}")
+        self._zeros = zeros
         design = _design("design_file" if design_file else "design", design_path)
         build = _design("build_file", build_file) if build_file else design
         if (build.num_winches, build.num_joints) != (design.num_winches, design.num_joints):
@@ -136,7 +145,7 @@ class BusEmulatorNode(Node):
             self.follow_goals = not nonideal.profile_lag.enabled
         self.chain = ChainProcess(build_file or design_path, chain_file, build.num_joints, build.num_winches)
         self.use_load = use_load
-        self.bus = BusProcess(cfg.ids, cfg.model, baudrate, zeros, firmware, use_load, boot, seed)
+        self.bus = BusProcess(cfg.ids, cfg.model, baudrate, starts, firmware, use_load, boot, seed)
         for text in faults:
             if text.strip():
                 self.bus.command(text)
@@ -147,7 +156,7 @@ class BusEmulatorNode(Node):
             os.symlink(port, self.link)
         print(f"bus_emulator: port {port}" + (f" (link {self.link})" if self.link else ""), flush=True)
         self.get_logger().info(f"servos {cfg.ids} ({cfg.model}) at {baudrate} bit/s on {port}, "
-                               f"shafts at {[zeros[i] for i in cfg.ids]} ticks ({initial_angles})")
+                               f"shafts at {[starts[i] for i in cfg.ids]} ticks ({initial_angles})")
         self.create_subscription(String, "~/fault", self.on_fault, 10)
         self.names = joint_names(build.num_joints)
         self.truth_pub = self.create_publisher(JointState, "true_joint_states", qos_profile("true_joint_states"))
@@ -185,11 +194,22 @@ class BusEmulatorNode(Node):
 
     def on_fault(self, msg: String):
         try:
-            done = self.bus.command(msg.data)
+            done = self.bus.command(self._by_hand(msg.data))
         except ValueError as exc:
             self.get_logger().error(str(exc))
             return
         self.get_logger().info(f"fault: {done}")
+
+    def _by_hand(self, text: str) -> str:
+        """``taut ID``: what a person does when homing, turning the horn (torque off) until the
+        tendon is just taut, to within a feel of about 10 ticks (0.9°): a ``turn`` to the true zero."""
+        words = text.split()
+        if not words or words[0] != "taut":
+            return text
+        if len(words) != 2 or not words[1].isdigit() or int(words[1]) not in self._zeros:
+            raise ValueError(f"fault command {text!r}: taut takes one servo ID of {sorted(self._zeros)}")
+        ticks = self._zeros[int(words[1])] + round(self._hand.gauss(0.0, 10.0))
+        return f"turn {words[1]} {ticks}"
 
     def close(self):
         self.chain.close()

@@ -27,8 +27,10 @@ def test_factory_state_57600_and_random_initial_angles(launch, tmp_path):
     wait_until(lambda: "true_joint_states at" in node.output() or not node.alive(), 30, "the emulator's start-up")
     assert node.alive(), node.output()
     rng = random.Random(7)
-    expected = [rng.randrange(4096) for _ in (1, 2)]
-    assert f"shafts at {expected} ticks (random)" in node.output()
+    zeros = [rng.randrange(4096) for _ in (1, 2)]  # where each tendon is just taut, nobody knows yet
+    starts = [z - rng.randrange(100, 1024) for z in zeros]  # as assembled: unwound, slack
+    assert f"shafts at {starts} ticks (random)" in node.output()
+    expected = [t % 4096 for t in starts]  # a servo powers up knowing only its angle within a turn
     port = PortHandler(str(link))
     assert port.openPort() and port.setBaudRate(1_000_000)
     ph = PacketHandler(2.0)
@@ -41,6 +43,22 @@ def test_factory_state_57600_and_random_initial_angles(launch, tmp_path):
     finally:
         port.closePort()
     env = {k: v for k, v in os.environ.items() if k != "_ROS_WHEELS_BOOTSTRAP_COMPLETE"}
+    # homing's half done by hand: winch 1 turned (torque off) until its tendon is just taut
+    fault = subprocess.run([str(Path(sys.prefix) / "bin" / "tentacle-emulator-fault"), "taut 1",
+                            "--namespace", "/factory_test"], capture_output=True, text=True, timeout=60, env=env)
+    assert fault.returncode == 0, fault.stderr
+    wait_until(lambda: "fault: turn 1 " in node.output(), 10, "the emulator turning winch 1 by hand")
+    port = PortHandler(str(link))
+    assert port.openPort() and port.setBaudRate(57600)
+    try:
+        taut, comm, _ = ph.read4ByteTxRx(port, 1, 132)
+        assert comm == COMM_SUCCESS and abs(taut - zeros[0]) <= 40, (taut, zeros[0])  # a hand's feel: ~10 ticks
+        assert ph.write1ByteTxRx(port, 2, 64, 1)[0] == COMM_SUCCESS  # torque on: a hand cannot turn it
+    finally:
+        port.closePort()
+    fault = subprocess.run([str(Path(sys.prefix) / "bin" / "tentacle-emulator-fault"), "taut 2",
+                            "--namespace", "/factory_test"], capture_output=True, text=True, timeout=60, env=env)
+    wait_until(lambda: "ID 2 has torque on: a hand cannot turn its horn" in node.output(), 10, "the refusal")
     scan = subprocess.run([str(Path(sys.prefix) / "bin" / "tentacle-driver"), "scan", "--port", str(link),
                            "--baud", "57600", "--baud", "1000000"], capture_output=True, text=True, timeout=60, env=env)
     assert scan.returncode == 0 and scan.stdout.splitlines() == [
