@@ -64,8 +64,8 @@ class Rig:
             assert self.change.wait_for_service(timeout_sec=30) and self.get.wait_for_service(timeout_sec=10), \
                 self.driver.output()
 
-    def start_bus(self):
-        self.emu = BusEmulator(self.cfg.ids, self.cfg.model, self.cfg.baudrate,
+    def start_bus(self, baudrate=None):
+        self.emu = BusEmulator(self.cfg.ids, self.cfg.model, baudrate or self.cfg.baudrate,
                                positions={w.servo_id: float(w.zero_offset) for w in self.cfg.winches})
         os.symlink(self.emu.open(), self.link)
 
@@ -413,3 +413,14 @@ def test_a_killed_driver_leaves_the_servos_stopped_by_their_bus_watchdog(rig):
     r.start_driver()
     r.follow(0.2, -0.2)
     assert [r.register(i, "Bus Watchdog") for i in r.cfg.ids] == [25, 25]
+
+
+def test_servos_at_the_factory_baud_are_found_and_the_fix_named(rig):
+    r = rig("disable")
+    r.start_bus(baudrate=57600)  # new servos: 57,600 bps; the rig's config says 1 Mbps
+    r.start_driver(wait=False)
+    r.ros.wait_for(lambda: not r.driver.alive(), 60, "driver_node exiting on a bus it cannot hear")
+    out = r.driver.output()
+    assert r.driver.proc.returncode == 1, out
+    assert "no servo answered at 1000000 bps; found id=1 at 57600 bps, id=2 at 57600 bps: run tentacle-driver " \
+           f"set-baud --port {r.link} --id 1 --baud 1000000; tentacle-driver set-baud --port {r.link} --id 2" in out, out
