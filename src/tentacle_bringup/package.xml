@@ -18,6 +18,10 @@
   <exec_depend>tentacle_policy</exec_depend>
   <!-- the experiment command (tentacle_bringup.experiment): StartEpisode, Episode -->
   <exec_depend>tentacle_interfaces</exec_depend>
+  <!-- tentacle-rig (Trigger services, the estop topic) and tentacle-diag (/diagnostics) -->
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <!-- the runner: its own node watches the graph; the description and parameter files -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
@@ -32,7 +36,6 @@
   <test_depend>python3-pytest</test_depend>
   <!-- the tests talk to the graphs they start -->
   <test_depend>sensor_msgs</test_depend>
-  <test_depend>std_srvs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

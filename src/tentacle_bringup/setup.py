@@ -33,6 +33,11 @@ setup(
             'tentacle-bringup = tentacle_bringup.cli:main',
             'experiment = tentacle_bringup.experiment:main',
             'tentacle-experiment = tentacle_bringup.experiment:main',
+            # the lab's day-to-day commands: the graph's services, and /diagnostics
+            'rig = tentacle_bringup.rig_cli:main',
+            'tentacle-rig = tentacle_bringup.rig_cli:main',
+            'diag = tentacle_bringup.diag_cli:main',
+            'tentacle-diag = tentacle_bringup.diag_cli:main',
         ],
     },
 )
