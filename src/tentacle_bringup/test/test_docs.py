@@ -91,6 +91,22 @@ COMMANDS = {
         "src/tentacle_bringup/test/test_bringup.py::test_sigterm_leaves_no_process_behind",
     "tentacle-experiment":
         "src/tentacle_bringup/test/test_experiment.py::test_emulated_rig_two_plus_two_episodes_closed_loop_no_worse",
+    "tentacle-rig home": "src/tentacle_bringup/test/test_rig_driver_commands.py::"
+                         "test_home_reboot_and_diag_on_the_emulated_driver",
+    "tentacle-rig reboot": "src/tentacle_bringup/test/test_rig_driver_commands.py::"
+                           "test_home_reboot_and_diag_on_the_emulated_driver",
+    "tentacle-rig estop": "src/tentacle_bringup/test/test_rig_driver_commands.py::"
+                          "test_estop_turns_the_torque_off_until_release",
+    "tentacle-rig release": "src/tentacle_bringup/test/test_rig_driver_commands.py::"
+                            "test_estop_turns_the_torque_off_until_release",
+    "tentacle-rig start": "src/tentacle_bringup/test/test_rig_commands.py::"
+                          "test_start_wait_runs_a_whole_episode_and_prints_its_outcome",
+    "tentacle-rig stop": "src/tentacle_bringup/test/test_rig_commands.py::"
+                         "test_stop_aborts_the_running_episode_and_the_waiting_start_says_so",
+    "tentacle-diag": "src/tentacle_bringup/test/test_diag_command.py::"
+                     "test_once_prints_one_line_per_status_and_exits_1_on_an_error",
+    "ros2 run tentacle_bringup rig home": "src/tentacle_bringup/test/test_rig_no_graph.py::"
+                                          "test_ctrl_c_while_waiting_for_a_service_exits_130_without_a_traceback",
     "ros2 run tentacle_bringup experiment":
         "src/tentacle_bringup/test/test_identify_run.py::test_an_excitation_bag_identifies_the_sim_nodes_design",
     # benchmarks: long runs by design
