@@ -39,6 +39,7 @@ ESTOP_TOPIC = "estop"  # std_msgs/Bool, latched, true = stop (the driver's)
 EPISODE_TOPIC = contract.TOPICS["episode"].name
 START_SERVICE, STOP_SERVICE = "policy_node/start_episode", "policy_node/stop_episode"
 PUBLISHER_GONE_S = 2.0  # s without a publisher of `episode`: the policy node has left
+POLICY_SILENT_S = 5.0  # s without the policy node's 1 Hz status: it is gone (a SIGKILL: DDS says so only later)
 DIAGNOSTICS_LAG_S = 1.0  # s a status may lag behind (or run ahead of) the episode events it follows
 
 
@@ -171,21 +172,25 @@ class EpisodeFollower:
         self.policy_status = f"{ns}/policy_node: policy"  # the policy node's status name
         self.events: list = []
         self.idle_heard: list[float] = []  # monotonic s: "nothing running, nothing queued" heard
+        self.status_heard: float | None = None  # monotonic s: the policy node's status last heard
         ros.node.create_subscription(Episode, self.topic, self.events.append, contract.qos_profile("episode"))
         ros.node.create_subscription(DiagnosticArray, contract.TOPICS["/diagnostics"].name, self._on_diagnostics,
                                      contract.qos_profile("/diagnostics"))
 
     def _on_diagnostics(self, msg) -> None:
-        for status in msg.status:
+        for status in (s for s in msg.status if s.name == self.policy_status):
+            self.status_heard = time.monotonic()
             queued = {kv.key: kv.value for kv in status.values}.get("queued")
-            if status.name == self.policy_status and queued == "0" and not status.message.startswith("episode "):
-                self.idle_heard.append(time.monotonic())
+            if queued == "0" and not status.message.startswith("episode "):
+                self.idle_heard.append(self.status_heard)
 
     def follow(self, wanted: range, timeout: float | None) -> int:
         """Print the START and END of each episode of ``wanted`` as they come; the exit code."""
         ends: dict[int, object] = {}
         since = time.monotonic()
         publisher_seen = [since]
+        if self.status_heard is None:  # the silence is counted from now until the first status
+            self.status_heard = since
 
         def pending() -> str:
             return ", ".join(str(i) for i in wanted if i not in ends)
@@ -205,6 +210,9 @@ class EpisodeFollower:
             elif now - publisher_seen[0] > PUBLISHER_GONE_S:
                 raise CliError(f"the policy node left ({self.topic} has no publisher) before episode(s) "
                                f"{pending()} ended")
+            if self.status_heard is not None and now - self.status_heard > POLICY_SILENT_S:
+                raise CliError(f"the policy node has sent no status on /diagnostics for {POLICY_SILENT_S:g} s "
+                               f"(gone?) before episode(s) {pending()} ended")
             # idle with an empty queue, heard after the call (not a status sent before it) and a
             # while ago (an END sent just before it has arrived by now): the rest were dropped
             if any(since + DIAGNOSTICS_LAG_S <= t <= now - DIAGNOSTICS_LAG_S for t in self.idle_heard):

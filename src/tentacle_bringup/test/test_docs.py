@@ -105,7 +105,7 @@ COMMANDS = {
                          "test_stop_aborts_the_running_episode_and_the_waiting_start_says_so",
     "tentacle-diag": "src/tentacle_bringup/test/test_diag_command.py::"
                      "test_once_prints_one_line_per_status_and_exits_1_on_an_error",
-    "ros2 run tentacle_bringup rig home": "src/tentacle_bringup/test/test_rig_no_graph.py::"
+    "ros2 run tentacle_bringup rig home": "src/tentacle_bringup/test/test_rig_failures.py::"
                                           "test_ctrl_c_while_waiting_for_a_service_exits_130_without_a_traceback",
     "ros2 run tentacle_bringup experiment":
         "src/tentacle_bringup/test/test_identify_run.py::test_an_excitation_bag_identifies_the_sim_nodes_design",

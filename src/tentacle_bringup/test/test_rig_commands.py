@@ -4,7 +4,7 @@
 Each command is its own process (`tentacle-rig ...` or `ros2 run tentacle_bringup rig ...`);
 the test's harness node hears the `episode` topic to check that what a command prints is what
 the policy node published. The driver's services are tested on the emulated rig
-(test_rig_driver_commands.py), the commands' failures with no graph in test_rig_no_graph.py.
+(test_rig_driver_commands.py), the commands' failures in test_rig_failures.py.
 """
 from __future__ import annotations
 
@@ -98,3 +98,4 @@ def test_stop_aborts_the_running_episode_and_the_waiting_start_says_so(sim_graph
     again = rig("stop")
     assert again.returncode == 0 and again.stdout == ("tentacle-rig stop: no episode running; 0 queued dropped; "
                                                       "the winches hold\n"), again.stdout + again.stderr
+

@@ -1,17 +1,21 @@
-"""`tentacle-rig` with no graph running: a missing service or topic, bad arguments, Ctrl-C.
+"""`tentacle-rig` when things go wrong: no graph running (a missing service or topic), bad
+arguments, Ctrl-C, the policy node killed while `start --wait` follows its episode.
 
-Each is one short process (`tentacle-rig ...` or `ros2 run tentacle_bringup rig ...`) that must
+Each is one real process (`tentacle-rig ...` or `ros2 run tentacle_bringup rig ...`) that must
 end with its exit code and one line saying what is wrong and what to start, never a traceback.
 """
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from tentacle_bringup import GraphRunner, load_graph
 
+REPO = Path(__file__).resolve().parents[3]
 BIN = Path(sys.prefix) / "bin"
 NO_GRAPH = "is the rig graph running? tentacle-bringup rig"
 
@@ -59,3 +63,22 @@ def test_ctrl_c_while_waiting_for_a_service_exits_130_without_a_traceback(launch
     waiting.proc.send_signal(signal.SIGINT)
     assert waiting.proc.wait(10) == 130
     assert waiting.output().strip() == "tentacle-rig: interrupted"
+
+
+def test_start_wait_exits_1_when_the_policy_node_dies_mid_episode(launch, ros):
+    import dataclasses
+    import os
+
+    # a graph in a namespace of its own (the option under test too):
+    # its policy node killed mid-episode (DDS sees the node gone only after its lease, ~20 s;
+    # its 1 Hz status stops at once)
+    graph = dataclasses.replace(load_graph("sim", only=["sim_node", "policy_node"]), namespace="/lab2")
+    with GraphRunner(graph, cwd=REPO, on_line=lambda node, stream, line: None) as g:
+        g.start(timeout=60)
+        waiting = launch("tentacle_bringup", "rig", "start", "--wait", "--namespace", "/lab2")
+        ros.wait_for(lambda: "started: closed loop" in waiting.output(), 30, "the episode's start")
+        os.kill(g.pids["policy_node"], signal.SIGKILL)
+        assert waiting.proc.wait(15) == 1, waiting.output()
+    assert re.search(r"^tentacle-rig: the policy node has sent no status on /diagnostics for 5 s \(gone\?\) before "
+                     r"episode\(s\) \d+ ended$", waiting.output(), re.M), waiting.output()
+    assert "Traceback" not in waiting.output()
