@@ -19,6 +19,7 @@
 /tentacle/joint_estimator:
   ros__parameters:
     source: topic              # image_raw + camera_info from render_publisher
+    allow_emulated_calibration: true   # the frames are rendered: the shipped (emulated) calibration fits
 /tentacle/recorder:
   ros__parameters:
     output_dir: bags

@@ -12,7 +12,15 @@
 /tentacle/joint_estimator:
   ros__parameters:
     source: device             # the overhead camera (V4L2)
-    device: 0
+    device: '0'                # better its /dev/v4l/by-id/... path: an index may open a laptop webcam
+    width: 640                 # px, asked of the camera; must be camera_info's size
+    height: 480
+    pixel_format: MJPG         # V4L2 FourCC ('' = the camera's own)
+    fps: 30.0                  # Hz asked of the camera
+    # this rig's calibrations (tentacle-vision-calibrate writes them there), never the shipped
+    # emulated ones; a missing one stops the estimator naming the command that makes it
+    camera_info_file: $TENTAMORPH_HOME/vision/camera_info.yaml
+    calibration_file: $TENTAMORPH_HOME/vision/tag_calibration.yaml
 /tentacle/recorder:
   ros__parameters:
     output_dir: bags

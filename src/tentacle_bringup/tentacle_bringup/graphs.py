@@ -134,7 +134,8 @@ GRAPHS: dict[str, GraphSpec] = {g.name: g for g in (
         shared_params=("design_file",)),
     GraphSpec(
         "rig", "the physical rig: Dynamixel driver, overhead camera (own device)",
-        (DRIVER_NODE, _estimator(("source", "device")), RECORDER, POLICY_NODE),
+        (DRIVER_NODE, _estimator(("source", "device", "width", "height", "pixel_format", "fps", "camera_info_file",
+                                  "calibration_file")), RECORDER, POLICY_NODE),
         shared_params=("design_file",)),
     GraphSpec(
         "emulated", "the rig with an emulated bus (pty) and a rendered camera view of the true chain",
@@ -149,7 +150,7 @@ GRAPHS: dict[str, GraphSpec] = {g.name: g for g in (
                   remappings=(("joint_states", "true_joint_states"),),
                   ready=Ready(log=r"\]: render_publisher: rendering "),
                   file_params=("max_rate",)),
-         _estimator(("source",)),
+         _estimator(("source", "allow_emulated_calibration")),
          RECORDER, POLICY_NODE),
         shared_params=("design_file",)),
 )}

@@ -163,7 +163,7 @@ def test_every_node_starts_from_another_directory(elsewhere, ros, tmp_path):
 
         run("tentacle_sim", "sim_node", "/cwd_sim")
         run("tentacle_sim", "render_publisher", "/cwd_cam")
-        run("tentacle_vision", "joint_estimator", "/cwd_cam")
+        run("tentacle_vision", "joint_estimator", "/cwd_cam", "allow_emulated_calibration:=true")  # rendered frames
         run("tentacle_policy", "policy_node", "/cwd_pol")
         run("tentacle_policy", "recorder", "/cwd_pol")
         published = {  # topic -> the node that must advertise it

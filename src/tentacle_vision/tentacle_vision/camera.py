@@ -30,6 +30,8 @@ class CameraModel:
         camera_matrix: (3, 3) K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], px.
         distortion: (5,) plumb_bob coefficients k1, k2, p1, p2, k3 (dimensionless).
         name: camera_name of the YAML.
+        meta: the YAML's ``meta`` mapping (where the calibration comes from:
+            :mod:`tentacle_vision.provenance`); ROS camera_info readers ignore it.
     """
 
     width: int
@@ -37,8 +39,11 @@ class CameraModel:
     camera_matrix: np.ndarray
     distortion: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(5))
     name: str = "camera"
+    meta: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
+        if not isinstance(self.meta, dict):
+            raise CameraError(f"meta: must be a mapping, got {type(self.meta).__name__}")
         for field in ("width", "height"):
             check_number(f"image_{field}", getattr(self, field), int, positive=True, unit="px", error=CameraError)
         k = np.asarray(self.camera_matrix, dtype=np.float64)
@@ -84,7 +89,7 @@ class CameraModel:
             return {"rows": int(a.shape[0]), "cols": int(a.shape[1]),
                     "data": [float(x) for x in a.reshape(-1)]}
 
-        return {
+        out = {
             "image_width": int(self.width),
             "image_height": int(self.height),
             "camera_name": self.name,
@@ -94,6 +99,9 @@ class CameraModel:
             "rectification_matrix": mat(np.eye(3)),
             "projection_matrix": mat(self.projection_matrix),
         }
+        if self.meta:
+            out["meta"] = self.meta
+        return out
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "camera_info") -> "CameraModel":
@@ -120,7 +128,7 @@ class CameraModel:
             return cls(width=data["image_width"], height=data["image_height"],
                        camera_matrix=matrix("camera_matrix", 3, 3),
                        distortion=matrix("distortion_coefficients", 1),
-                       name=str(data.get("camera_name", "camera")))
+                       name=str(data.get("camera_name", "camera")), meta=data.get("meta") or {})
         except CameraError as exc:
             if str(exc).startswith(f"{source}: "):
                 raise

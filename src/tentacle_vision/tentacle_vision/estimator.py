@@ -180,9 +180,12 @@ class JointEstimator:
 
 def estimator_from_files(camera: CameraModel, tags_file, calibration_file, design_file, **kw) -> JointEstimator:
     """A :class:`JointEstimator` from the rig's config files (link lengths and joint limits
-    from the design)."""
+    from the design). The tag calibration must have been measured with the tag map's ids and
+    tag size (:func:`tentacle_vision.provenance.check_tags_match`)."""
+    from .provenance import check_tags_match
     from .yamlio import read_design
 
     design = read_design(design_file)
-    return JointEstimator(camera, TagLayout.from_yaml(tags_file), TagCalibration.from_yaml(calibration_file),
-                          design.link_lengths, design.joint_limits, **kw)
+    layout, calibration = TagLayout.from_yaml(tags_file), TagCalibration.from_yaml(calibration_file)
+    check_tags_match(calibration.meta, layout.ids, layout.tag_size, calibration_file, tags_file)
+    return JointEstimator(camera, layout, calibration, design.link_lengths, design.joint_limits, **kw)

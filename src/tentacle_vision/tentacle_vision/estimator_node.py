@@ -7,7 +7,7 @@ source the node also publishes each frame as image_raw with camera_info.
 
 Per frame: joint_states (θ_J, rad) and end_effector (m, frame base), stamped with the
 frame's capture time, and markers. A frame with a missing tag or an implausible pose
-publishes none of them and is counted on /diagnostics (1 Hz). ``debug_image`` adds
+publishes none of them, is counted on /diagnostics (1 Hz) and logged (throttled). ``debug_image`` adds
 ``image_annotated`` (detected corners, tag ids, and the failure reason). A frame larger
 than :data:`tentacle_vision.images.MAX_FRAME_SIDE` px a side or
 :data:`~tentacle_vision.images.MAX_FRAME_BYTES` is refused from its header, before its
@@ -24,15 +24,28 @@ estimated angles, stamped like joint_states), the design's URDF is latched on
 ``robot_description`` and the calibrated camera pose on ``/tf_static`` (base ->
 ``camera_optical_frame``, from ``calibration_file``); see :mod:`tentacle_ros.chain_tf`.
 
-Parameters (defaults): source (topic), device (0), path (''), frame_rate (30.0 Hz,
-playback pace of files; 0 = as fast as processed), wait_for_subscribers (0: before the
-first frame of its own source, wait until joint_states has this many subscribers),
+Parameters (defaults): source (topic), device ('0': a V4L2 path such as /dev/v4l/by-id/...,
+or an index; which device it is, is logged, and an index is a warning where by-id names exist),
+width, height (0 px), pixel_format (''), fps (0 Hz): what a device is asked for (0 / '' = its
+own choice; what it refuses is a warning, a frame size other than camera_info's an error),
+path (''), frame_rate (30.0 Hz, playback pace of files; 0 = as fast as processed),
+wait_for_subscribers (0: before the first frame of its own source, wait until joint_states has
+this many subscribers), allow_emulated_calibration (false: an emulated calibration file,
+``meta.source: emulated``, is refused for source device or topic; see
+:mod:`tentacle_vision.provenance`),
 camera_info_file (config/vision/camera_info.yaml), tags_file (config/vision/tags.yaml),
 calibration_file (config/vision/tag_calibration.yaml), design_file
 (config/designs/paper_initial.yaml), frame_id (camera), debug_image (false). The file
 parameters follow :func:`tentacle_model.paths.resolve_input`: a relative path is taken from
 the working directory, then from the share directory that ships it (tentacle_vision,
-tentacle_model for the design), so the defaults work from any directory.
+tentacle_model for the design), so the defaults work from any directory; camera_info_file and
+calibration_file may start with ``$TENTAMORPH_HOME/`` (the rig graph's do), and a missing one
+names the ``tentacle-vision-calibrate`` command that makes it.
+
+Every rejected frame is counted per kind on /diagnostics (:mod:`tentacle_vision.tally`:
+rejected_missing_tag, rejected_implausible, rejected_oversize, rejected_size_mismatch,
+rejected_bad_image, rejected_no_camera_info) and logged, each kind at most once per 5 s with
+its reason and count.
 """
 from __future__ import annotations
 
@@ -56,9 +69,9 @@ from tentacle_model import forward_kinematics
 from tentacle_model.frames import BASE_FRAME, CAMERA_OPTICAL_FRAME, inverse_transform
 from tentacle_model.names import joint_names
 from tentacle_ros.node_main import DropLog, all_finite, spin_node
-from tentacle_ros.params import declare
+from tentacle_ros.params import ParameterError, declare
 from tentacle_model.paths import (DEFAULT_CAMERA_INFO, DEFAULT_DESIGN, DEFAULT_TAG_CALIBRATION, DEFAULT_TAGS, DESIGNS,
-                                  VISION, resolve_inputs)
+                                  VISION, InputNotFoundError, resolve_inputs)
 from tentacle_ros.chain_tf import ChainTf, static_publisher, transform
 from tentacle_ros.topic_owner import TopicOwner
 
@@ -66,34 +79,12 @@ from .camera import CameraModel
 from .estimator import IMPLAUSIBLE, MISSING, Estimate, estimator_from_files
 from .images import array_to_image, camera_from_msg, camera_info_msg, frame_size_problem, image_to_array
 from .layout import TagCalibration
+from .provenance import MAKES, check_provenance, expand_home
+from .sources import CameraSettings, SourceError, describe_device, device_target, open_source
+from .tally import Tally
 from .yamlio import read_design
-from .sources import SourceError, open_source
 
 DEBUG_TOPIC = "image_annotated"
-
-
-class Tally:
-    """Counts of what happened to the frames, for /diagnostics."""
-
-    def __init__(self):
-        self.frames = self.published = self.missing = self.implausible = self.unusable = 0
-        self.oversize = 0  # also counted in unusable
-        self.last_reason = ""
-
-    def count(self, est: Estimate | None, reason: str = "", oversize: bool = False):
-        self.frames += 1
-        if est is None:
-            self.unusable += 1
-            self.oversize += bool(oversize)
-            self.last_reason = reason
-        elif est.ok:
-            self.published += 1
-        else:
-            self.last_reason = est.reason
-            if est.failure == MISSING:
-                self.missing += 1
-            else:
-                self.implausible += 1
 
 
 # file parameters -> what ships them (tentacle_model.paths)
@@ -105,7 +96,6 @@ class JointEstimatorNode(Node):
         super().__init__("joint_estimator")
         p = {name: declare(self, name, default, description, **rule) for name, default, description, rule in (
             ("source", "topic", "where frames come from: topic | device | video | images", {}),
-            ("device", 0, "V4L2 camera index (source device)", {"minimum": 0}),
             ("path", "", "video file (source video) or image glob (source images)", {}),
             ("frame_rate", 30.0, "playback pace of files (0 = as fast as processed)", {"unit": "Hz", "minimum": 0.0}),
             ("wait_for_subscribers", 0, "before the first frame of its own source, wait for this many "
@@ -116,21 +106,37 @@ class JointEstimatorNode(Node):
             ("calibration_file", DEFAULT_TAG_CALIBRATION, "tag calibration YAML", {}),
             ("design_file", DEFAULT_DESIGN, "design YAML of the observed chain", {}),
             ("frame_id", CAMERA_OPTICAL_FRAME, "frame_id of the images it publishes (the TF frame of /tf_static)", {}),
-            ("debug_image", False, "also publish image_annotated", {}))}
+            ("debug_image", False, "also publish image_annotated", {}),
+            ("width", 0, "frame width asked of the camera (source device; 0 = its own)", {"unit": "px", "minimum": 0}),
+            ("height", 0, "frame height asked of the camera (source device; 0 = its own)",
+             {"unit": "px", "minimum": 0}),
+            ("pixel_format", "", "V4L2 FourCC asked of the camera, e.g. MJPG or YUYV (source device; '' = its own)",
+             {}),
+            ("fps", 0.0, "frame rate asked of the camera (source device; 0 = its own)", {"unit": "Hz", "minimum": 0.0}),
+            ("allow_emulated_calibration", False, "accept the emulated camera's calibration files (meta.source: "
+             "emulated) for source device or topic: only when the frames are rendered", {}))}
+        p["device"] = declare_device(self)
         if p["source"] not in ("topic", "device", "video", "images"):
             raise ValueError(f"parameter source: must be topic, device, video or images, got {p['source']!r}")
         if p["source"] in ("video", "images") and not p["path"]:
             raise ValueError(f"parameter path: required for source {p['source']}")
         if p["source"] != "topic" and not p["camera_info_file"]:
             raise ValueError("parameter camera_info_file: required when the node owns the camera")
-        resolve_inputs(p, FILE_PARAMS, "parameter {}")  # shipped defaults found from any directory
+        resolve_calibration_inputs(p)
         self.p = p
-        self.tally = Tally()
+        self.tally = Tally(self.get_logger())
         self._drops = DropLog(self.get_logger())
         self.estimator = None
         self.camera: CameraModel | None = None
+        calibration = TagCalibration.from_yaml(p["calibration_file"])
+        files = {"calibration_file": (p["calibration_file"], calibration.meta)}
         if p["camera_info_file"]:
-            self._use_camera(CameraModel.from_yaml(p["camera_info_file"]))
+            camera = CameraModel.from_yaml(p["camera_info_file"])
+            files["camera_info_file"] = (p["camera_info_file"], camera.meta)
+        if p["camera_info_file"]:
+            self._use_camera(camera)
+        # after every file is read: a broken file is reported as such, whatever its provenance
+        check_provenance(p["source"], p["allow_emulated_calibration"], files)
 
         qos = contract.qos_profile
         self.joint_pub = self.create_publisher(JointState, "joint_states", qos("joint_states"))
@@ -144,8 +150,7 @@ class JointEstimatorNode(Node):
         # on /tf, the design on robot_description, the calibrated camera on /tf_static.
         self.chain_tf = ChainTf(self)
         self.chain_tf.set_design(read_design(p["design_file"]))
-        self._static_tf = static_publisher(self, [camera_transform(
-            TagCalibration.from_yaml(p["calibration_file"]), self.get_clock().now().to_msg())])
+        self._static_tf = static_publisher(self, [camera_transform(calibration, self.get_clock().now().to_msg())])
         self.create_timer(1.0, self.publish_diagnostics)
         self._stop = threading.Event()
         self._thread = None
@@ -154,13 +159,30 @@ class JointEstimatorNode(Node):
             if not p["camera_info_file"]:
                 self.create_subscription(CameraInfo, "camera_info", self.on_camera_info, qos("camera_info"))
         else:
-            self.source = open_source(p["source"], p["path"], p["device"])
+            self.source = self._open_own_source()
             self.image_pub = self.create_publisher(Image, "image_raw", qos("image_raw"))
             self.info_pub = self.create_publisher(CameraInfo, "camera_info", qos("camera_info"))
             self._thread = threading.Thread(target=self.capture_loop, daemon=True)
             self._thread.start()
         self.get_logger().info(f"joint_estimator: source {p['source']} {p['path'] or ''}, tags {p['tags_file']}, "
                                f"calibration {p['calibration_file']}")
+
+    def _open_own_source(self):
+        """The device (asked for width, height, pixel_format, fps; what it is and what it
+        refused logged), video or image folder of the parameters."""
+        p, log = self.p, self.get_logger()
+        if p["source"] != "device":
+            return open_source(p["source"], p["path"])
+        target = device_target(p["device"])
+        which, warn = describe_device(target)
+        (log.warning if warn else log.info)(which)
+        source = open_source("device", device=target, expected_size=self.camera.size, settings=CameraSettings(
+            p["width"], p["height"], p["pixel_format"], p["fps"]))
+        got = source.got
+        log.info(f"camera gives {got.width}x{got.height} px {got.pixel_format or '(no FourCC)'} at {got.fps:g} frames/s")
+        if source.differs:
+            log.warning(f"the camera refused: {'; '.join(source.differs)}")
+        return source
 
     def _use_camera(self, camera: CameraModel):
         self.camera = camera
@@ -183,12 +205,12 @@ class JointEstimatorNode(Node):
         # From the header alone: an oversized frame is never copied or converted.
         too_large = frame_size_problem(msg.width, msg.height, len(msg.data))
         if too_large:
-            self.tally.count(None, too_large, oversize=True)
+            self.tally.unusable_frame("oversize", too_large)
             return
         try:
             frame = image_to_array(msg)
         except ValueError as exc:
-            self.tally.count(None, str(exc))
+            self.tally.unusable_frame("bad_image", str(exc))
             return
         self.process(frame, Time.from_msg(msg.header.stamp))
 
@@ -210,7 +232,7 @@ class JointEstimatorNode(Node):
                 break
             too_large = frame_size_problem(frame.shape[1], frame.shape[0], frame.nbytes)
             if too_large:
-                self.tally.count(None, too_large, oversize=True)
+                self.tally.unusable_frame("oversize", too_large)
                 continue
             stamp = Time(nanoseconds=int(stamp_s * 1e9))
             header_stamp = stamp.to_msg()
@@ -225,11 +247,11 @@ class JointEstimatorNode(Node):
     # -- per frame ---------------------------------------------------------------------
     def process(self, frame: np.ndarray, stamp: Time):
         if self.estimator is None:
-            self.tally.count(None, "no camera_info received yet")
+            self.tally.unusable_frame("no_camera_info", "no usable camera_info received yet")
             return
         if frame.shape[1] != self.camera.width or frame.shape[0] != self.camera.height:
-            self.tally.count(None, f"frame is {frame.shape[1]}x{frame.shape[0]} px, camera_info says "
-                                   f"{self.camera.width}x{self.camera.height}")
+            self.tally.unusable_frame("size_mismatch", f"frame is {frame.shape[1]}x{frame.shape[0]} px, camera_info "
+                                                       f"says {self.camera.width}x{self.camera.height}")
             return
         est = self.estimator.estimate(frame)
         if est.ok and not all_finite(est.joint_angles, est.end_effector):
@@ -274,10 +296,8 @@ class JointEstimatorNode(Node):
         status = DiagnosticStatus(level=level, name="tentacle_vision: joint_estimator", hardware_id=self.p["frame_id"],
                                   message="; ".join(m for m in (t.last_reason, *problems) if m) or "tracking")
         status.values = [KeyValue(key=k, value=str(v)) for k, v in (
-            ("frames", t.frames), ("published", t.published), ("rejected_missing_tag", t.missing),
-            ("rejected_implausible", t.implausible), ("unusable_frames", t.unusable),
-            ("rejected_oversize", t.oversize), ("last_reason", t.last_reason),
-            ("unreadable_files", unreadable), ("last_unreadable_file", last_unreadable), ("other_publishers", shared))]
+            *t.values(), ("unreadable_files", unreadable), ("last_unreadable_file", last_unreadable),
+            ("other_publishers", shared))]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
@@ -286,6 +306,31 @@ class JointEstimatorNode(Node):
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+
+
+def declare_device(node) -> int | str:
+    """Parameter ``device``: a V4L2 device path or an index (``-p device:=0`` arrives as an
+    integer, ``-p device:=/dev/video2`` as a string; both are taken)."""
+    description = "V4L2 camera (source device): a path (/dev/v4l/by-id/..., /dev/video2) or an index"
+    try:
+        return declare(node, "device", "0", description)
+    except ParameterError:
+        value = node.get_parameter("device").value
+        if type(value) is int and value >= 0:
+            return value
+        raise ParameterError(f"device: must be a V4L2 device path or an integer index >= 0, got {value!r}") from None
+
+
+def resolve_calibration_inputs(p: dict) -> None:
+    """The file parameters found (shipped defaults from any directory), ``$TENTAMORPH_HOME/``
+    expanded; a missing calibration file names the command that makes it."""
+    for name in MAKES:
+        p[name] = expand_home(p[name])
+    try:
+        resolve_inputs(p, FILE_PARAMS, "parameter {}")
+    except InputNotFoundError as exc:
+        made_by = next((cmd for name, cmd in MAKES.items() if str(exc).startswith(f"parameter {name}:")), "")
+        raise InputNotFoundError(f"{exc}; make it with {made_by}" if made_by else str(exc)) from None
 
 
 def camera_transform(calibration: TagCalibration, stamp):

@@ -91,7 +91,8 @@ def test_emulated_rig_render_publisher_to_estimator(launch, ros, design):
     truth_pub = ros.node.create_publisher(JointState, "/tentacle/truth/joint_states", contract.qos_profile("joint_states"))
     estimates = Inbox(ros, JointState, "joint_states")
     renderer = launch("tentacle_sim", "render_publisher", *NS, "-r", "joint_states:=truth/joint_states")
-    estimator = launch("tentacle_vision", "joint_estimator", *NS, "-p", "source:=topic", "-p", "camera_info_file:=''")
+    estimator = launch("tentacle_vision", "joint_estimator", *NS, "-p", "source:=topic", "-p", "camera_info_file:=''",
+                       "-p", "allow_emulated_calibration:=true")
     ros.wait_for(lambda: truth_pub.get_subscription_count() >= 1, 15, "render_publisher subscribed to the truth")
     sent = {}
     rng = np.random.default_rng(8)
@@ -151,7 +152,8 @@ def test_oversized_frames_are_refused_and_counted(launch, ros, renderer):
     pub = ros.node.create_publisher(Image, "/tentacle/image_raw", contract.qos_profile("image_raw"))
     joints = Inbox(ros, JointState, "joint_states")
     diags = Inbox(ros, DiagnosticArray, "/diagnostics")
-    node = launch("tentacle_vision", "joint_estimator", *NS, "-p", "source:=topic")
+    node = launch("tentacle_vision", "joint_estimator", *NS, "-p", "source:=topic", "-p",
+                  "allow_emulated_calibration:=true")
     ros.wait_for(lambda: pub.get_subscription_count() >= 1, 20, "the estimator subscribed to image_raw")
     side = MAX_FRAME_SIDE + 4
     header_only = Image(width=8000, height=8000, encoding="mono8", step=8000, data=b"\0" * 64)
@@ -196,7 +198,7 @@ def test_non_finite_estimates_are_never_published(monkeypatch, renderer):
     from tentacle_vision.estimator_node import JointEstimatorNode
 
     monkeypatch.chdir(REPO)  # the default file parameters are relative
-    rclpy.init()
+    rclpy.init(args=["--ros-args", "-p", "allow_emulated_calibration:=true"])  # the shipped, emulated files
     try:
         node = JointEstimatorNode()
         sent = []
@@ -208,7 +210,7 @@ def test_non_finite_estimates_are_never_published(monkeypatch, renderer):
             monkeypatch.setattr(node.estimator, "estimate", lambda image, bad=bad: bad)
             node.process(frame, Time())
         assert sent == []
-        assert (node.tally.frames, node.tally.published, node.tally.implausible) == (2, 0, 2)
+        assert (node.tally.frames, node.tally.published, node.tally.rejected["implausible"]) == (2, 0, 2)
         assert node.tally.last_reason == "estimate not finite, not published"
         assert node._drops.dropped == {"joint_states and end_effector": 2}
         monkeypatch.undo()
@@ -262,7 +264,8 @@ def test_a_second_joint_states_publisher_is_a_diagnostics_warning(launch, ros):
     from diagnostic_msgs.msg import DiagnosticStatus
 
     diags = Inbox(ros, DiagnosticArray, "/diagnostics")
-    node = launch("tentacle_vision", "joint_estimator", *NS, "-p", "source:=topic")
+    node = launch("tentacle_vision", "joint_estimator", *NS, "-p", "source:=topic", "-p",
+                  "allow_emulated_calibration:=true")
     ros.wait_for(lambda: estimator_status(diags) is not None, 30, "the estimator's diagnostics")
     assert estimator_status(diags).level == DiagnosticStatus.OK
     other = ros.node.create_publisher(JointState, "/tentacle/joint_states", contract.qos_profile("joint_states"))

@@ -14,6 +14,12 @@ link_in_tag:
 - [-0.05975454723149176, -2.9124299265772158e-05, 0.00016524079645754627]
 end_effector_in_tag: [0.06024545113023699, -9.29540378110302e-06]
 meta:
+  source: emulated
+  note: >-
+    Measured on the rendered camera of the emulated rig (shipped camera_info.yaml), not on a real
+    rig: joint_estimator refuses it for source device or topic unless allow_emulated_calibration
+    is true. Calibrate a real rig with tentacle-vision-calibrate capture and tags (they write
+    $TENTAMORPH_HOME/vision/tag_calibration.yaml).
   reprojection_rms_px: 0.015334887958375986
   straightness_m: 8.690562269711066e-08
   tag_ids: [0, 1, 2, 3]
