@@ -1,4 +1,5 @@
 """Shared fixtures: the rig's config and a renderer of its default scene."""
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -58,3 +59,37 @@ def visible_configurations():
         return np.array(out)
 
     return sample
+
+
+class Inbox:
+    """The messages of one topic (relative names in /tentacle) the test's node received."""
+
+    def __init__(self, ros, msg_type, topic):
+        from tentacle_interfaces import contract
+
+        self.items, self.lock = [], threading.Lock()
+        ros.node.create_subscription(msg_type, f"/tentacle/{topic}" if not topic.startswith("/") else topic,
+                                     self._add, contract.qos_profile(topic))
+
+    def _add(self, msg):
+        with self.lock:
+            self.items.append(msg)
+
+    def __len__(self):
+        with self.lock:
+            return len(self.items)
+
+    def estimator_values(self) -> dict:
+        """The latest joint_estimator status's key-value pairs on /diagnostics ({} before any)."""
+        with self.lock:
+            for msg in reversed(self.items):
+                for status in msg.status:
+                    if status.name == "tentacle_vision: joint_estimator":
+                        return {kv.key: kv.value for kv in status.values}
+        return {}
+
+
+@pytest.fixture
+def inbox(ros):
+    """``inbox(msg_type, topic)``: an :class:`Inbox` on the test's node."""
+    return lambda msg_type, topic: Inbox(ros, msg_type, topic)

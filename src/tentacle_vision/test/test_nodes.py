@@ -1,6 +1,5 @@
 """The ROS nodes end to end, in real processes: a rendered video through joint_estimator,
 and render_publisher -> image_raw/camera_info -> joint_estimator (the emulated rig)."""
-import threading
 import time
 from pathlib import Path
 
@@ -20,31 +19,7 @@ from tentacle_sim.renderer import Occluder
 NS = ["--ros-args", "-r", "__ns:=/tentacle"]
 
 
-class Inbox:
-    def __init__(self, ros, msg_type, topic):
-        self.items, self.lock = [], threading.Lock()
-        ros.node.create_subscription(msg_type, f"/tentacle/{topic}" if not topic.startswith("/") else topic,
-                                     self._add, contract.qos_profile(topic))
-
-    def _add(self, msg):
-        with self.lock:
-            self.items.append(msg)
-
-    def __len__(self):
-        with self.lock:
-            return len(self.items)
-
-
-def diagnostic_values(inbox):
-    with inbox.lock:
-        for msg in reversed(inbox.items):
-            for status in msg.status:
-                if status.name == "tentacle_vision: joint_estimator":
-                    return {kv.key: kv.value for kv in status.values}
-    return {}
-
-
-def test_video_file_end_to_end(tmp_path, renderer, scene, design, launch, ros):
+def test_video_file_end_to_end(tmp_path, renderer, scene, design, launch, ros, inbox):
     """A short MJPG video with known angles, two frames with link 3's tag covered: every
     other frame gives the right angles in order, the covered ones give none and are
     counted on /diagnostics; the node republishes the frames as image_raw."""
@@ -56,17 +31,17 @@ def test_video_file_end_to_end(tmp_path, renderer, scene, design, launch, ros):
         occ = [Occluder(tuple(scene.tag_poses(theta)[3][:2]), (0.03, 0.03))] if k in covered else []
         writer.write(renderer.render(theta, seed=k, occluders=occ))
     writer.release()
-    joints = Inbox(ros, JointState, "joint_states")
-    tips = Inbox(ros, PointStamped, "end_effector")
-    images = Inbox(ros, Image, "image_raw")
-    infos = Inbox(ros, CameraInfo, "camera_info")
-    markers = Inbox(ros, MarkerArray, "markers")
-    diags = Inbox(ros, DiagnosticArray, "/diagnostics")
+    joints = inbox(JointState, "joint_states")
+    tips = inbox(PointStamped, "end_effector")
+    images = inbox(Image, "image_raw")
+    infos = inbox(CameraInfo, "camera_info")
+    markers = inbox(MarkerArray, "markers")
+    diags = inbox(DiagnosticArray, "/diagnostics")
     node = launch("tentacle_vision", "joint_estimator", *NS, "-p", "source:=video", "-p",
                   f"path:={tmp_path / 'clip.avi'}", "-p", "wait_for_subscribers:=1", "-p", "frame_rate:=20.0")
     ros.wait_for(lambda: len(joints) >= len(angles) - len(covered), 30, "joint_states of every uncovered frame")
-    ros.wait_for(lambda: diagnostic_values(diags).get("frames") == str(len(angles)), 10, "diagnostics of all frames")
-    d = diagnostic_values(diags)
+    ros.wait_for(lambda: diags.estimator_values().get("frames") == str(len(angles)), 10, "diagnostics of all frames")
+    d = diags.estimator_values()
     assert d["published"] == str(len(angles) - len(covered)) and d["rejected_missing_tag"] == str(len(covered))
     assert "tag 3 (link 3) not seen" in d["last_reason"] or d["last_reason"] == ""
     expected = angles[[k for k in range(len(angles)) if k not in covered]]
@@ -85,11 +60,11 @@ def test_video_file_end_to_end(tmp_path, renderer, scene, design, launch, ros):
     assert node.stop() == 0
 
 
-def test_emulated_rig_render_publisher_to_estimator(launch, ros, design):
+def test_emulated_rig_render_publisher_to_estimator(launch, ros, design, inbox):
     """Truth JointStates -> render_publisher -> image_raw + camera_info -> joint_estimator
     (intrinsics from the camera_info topic) -> joint_states, matched to the truth by stamp."""
     truth_pub = ros.node.create_publisher(JointState, "/tentacle/truth/joint_states", contract.qos_profile("joint_states"))
-    estimates = Inbox(ros, JointState, "joint_states")
+    estimates = inbox(JointState, "joint_states")
     renderer = launch("tentacle_sim", "render_publisher", *NS, "-r", "joint_states:=truth/joint_states")
     estimator = launch("tentacle_vision", "joint_estimator", *NS, "-p", "source:=topic", "-p", "camera_info_file:=''",
                        "-p", "allow_emulated_calibration:=true")
@@ -144,14 +119,14 @@ def test_a_broken_file_stops_the_estimator_with_one_line(launch, tmp_path, param
     assert len(lines) == 1 and lines[0].startswith("joint_estimator: ") and "not valid YAML" in lines[0], out
 
 
-def test_oversized_frames_are_refused_and_counted(launch, ros, renderer):
+def test_oversized_frames_are_refused_and_counted(launch, ros, renderer, inbox):
     """An image_raw beyond 4096 px a side is refused from its header (before its data are
     converted) and counted on /diagnostics; the node lives on and estimates the next good frame."""
     from tentacle_vision.images import MAX_FRAME_SIDE, array_to_image
 
     pub = ros.node.create_publisher(Image, "/tentacle/image_raw", contract.qos_profile("image_raw"))
-    joints = Inbox(ros, JointState, "joint_states")
-    diags = Inbox(ros, DiagnosticArray, "/diagnostics")
+    joints = inbox(JointState, "joint_states")
+    diags = inbox(DiagnosticArray, "/diagnostics")
     node = launch("tentacle_vision", "joint_estimator", *NS, "-p", "source:=topic", "-p",
                   "allow_emulated_calibration:=true")
     ros.wait_for(lambda: pub.get_subscription_count() >= 1, 20, "the estimator subscribed to image_raw")
@@ -163,7 +138,7 @@ def test_oversized_frames_are_refused_and_counted(launch, ros, renderer):
     real = Image(width=side, height=4, encoding="mono8", step=side, data=bytes(side * 4))
     for k, (frame, shown) in enumerate(((header_only, "8000x8000 px"), (real, f"{side}x4 px"))):
         def counted():  # camera streams are best effort: send until the node has seen one
-            d = diagnostic_values(diags)
+            d = diags.estimator_values()
             if int(d.get("rejected_oversize", 0)) > k and shown in d.get("last_reason", ""):
                 return d
             pub.publish(frame)
@@ -231,7 +206,8 @@ def estimator_status(inbox):
     return None
 
 
-def test_unreadable_image_files_are_counted_and_warned_about(tmp_path, renderer, launch, ros, visible_configurations):
+def test_unreadable_image_files_are_counted_and_warned_about(tmp_path, renderer, launch, ros, visible_configurations,
+                                                            inbox):
     """source: images with a corrupt file among good ones: the file is skipped, but counted
     and named on /diagnostics as a WARN (not an OK with the file silently gone)."""
     from diagnostic_msgs.msg import DiagnosticStatus
@@ -239,14 +215,14 @@ def test_unreadable_image_files_are_counted_and_warned_about(tmp_path, renderer,
     theta = visible_configurations(renderer, 1, seed=5)[0]
     cv2.imwrite(str(tmp_path / "frame_000.png"), renderer.render(theta, seed=0))
     (tmp_path / "frame_001.png").write_bytes(b"\x89PNG\r\n\x1a\n truncated, not an image")
-    diags = Inbox(ros, DiagnosticArray, "/diagnostics")
+    diags = inbox(DiagnosticArray, "/diagnostics")
     node = launch("tentacle_vision", "joint_estimator", *NS, "-p", "source:=images",
                   "-p", f"path:={tmp_path / 'frame_*.png'}")
 
     def counted():
         assert node.alive(), node.output()
-        return diagnostic_values(diags).get("unreadable_files") == "1" and \
-            diagnostic_values(diags).get("frames") == "1"
+        return diags.estimator_values().get("unreadable_files") == "1" and \
+            diags.estimator_values().get("frames") == "1"
     ros.wait_for(counted, 30, "/diagnostics counting the unreadable file")
     status = estimator_status(diags)
     values = {kv.key: kv.value for kv in status.values}
@@ -258,12 +234,12 @@ def test_unreadable_image_files_are_counted_and_warned_about(tmp_path, renderer,
     assert node.stop() == 0
 
 
-def test_a_second_joint_states_publisher_is_a_diagnostics_warning(launch, ros):
+def test_a_second_joint_states_publisher_is_a_diagnostics_warning(launch, ros, inbox):
     """Another node publishing joint_states in the estimator's namespace: a log warning naming
     it and a WARN on /diagnostics within about 2 s; back to OK once it is gone."""
     from diagnostic_msgs.msg import DiagnosticStatus
 
-    diags = Inbox(ros, DiagnosticArray, "/diagnostics")
+    diags = inbox(DiagnosticArray, "/diagnostics")
     node = launch("tentacle_vision", "joint_estimator", *NS, "-p", "source:=topic", "-p",
                   "allow_emulated_calibration:=true")
     ros.wait_for(lambda: estimator_status(diags) is not None, 30, "the estimator's diagnostics")
