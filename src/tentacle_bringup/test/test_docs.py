@@ -55,6 +55,8 @@ COMMANDS = {
     "tentacle-vision-render board": "src/tentacle_bringup/test/test_docs.py::test_render_board_writes_the_board",
     "tentacle-vision-calibrate intrinsics":
         "src/tentacle_vision/test/test_calibration.py::test_intrinsics_cli_writes_camera_info",
+    "tentacle-vision-calibrate capture":
+        "src/tentacle_vision/test/test_capture.py::test_calibrating_a_factory_fresh_camera_from_its_topic",
     "tentacle-vision-calibrate tags":
         "src/tentacle_bringup/test/test_any_cwd.py::test_every_console_script_from_another_directory",
     # tentacle_policy
