@@ -51,7 +51,8 @@ def test_calibrating_a_factory_fresh_camera_from_its_topic(launch, ros, inbox, t
                     "--interval", 0.06, "--timeout", 30)
     assert got.returncode == 0, got.stderr + board.output()
     assert len(list((tmp_path / "board").glob("frame_*.png"))) == 15
-    assert len(infos) and all(v == 0 for v in infos.items[-1].k) and infos.items[-1].width == 640  # uncalibrated
+    ros.wait_for(lambda: len(infos) >= 1, 20, "render_publisher's camera_info")
+    assert all(v == 0 for v in infos.items[-1].k) and infos.items[-1].width == 640  # uncalibrated, as a driver
     assert board.stop() == 0
     fit = calibrate("intrinsics", "--images", tmp_path / "board" / "*.png", "--output", tmp_path / "camera.yaml")
     assert fit.returncode == 0, fit.stderr
