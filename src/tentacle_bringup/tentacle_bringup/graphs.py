@@ -110,7 +110,8 @@ SIM_NODE = NodeSpec(
     file_params=("publish_rate", "max_winch_speed", "angle_noise_std", "position_noise_std", "seed"))
 DRIVER_NODE = NodeSpec(
     "driver_node", "tentacle_driver", "driver_node",
-    ready=Ready(log=r"\]: driving \["),          # after every servo answered and was set up
+    # after every servo answered and was set up, or (unhomed) configured and waiting for ~/home
+    ready=Ready(log=r"\]: (driving \[|not homed: )"),
     file_params=("config",))
 RECORDER = NodeSpec(
     "recorder", "tentacle_policy", "recorder",
@@ -145,6 +146,7 @@ GRAPHS: dict[str, GraphSpec] = {g.name: g for g in (
                   file_params=("config", "physical_chain"),
                   run_params={"link": RunValue("{run_dir}/bus")}),
          NodeSpec("driver_node", "tentacle_driver", "driver_node", ready=DRIVER_NODE.ready,
+                  file_params=("require_homing",),
                   run_params={"port": Ref("bus_emulator", "link"), "config": Ref("bus_emulator", "config")}),
          NodeSpec("render_publisher", "tentacle_sim", "render_publisher",
                   remappings=(("joint_states", "true_joint_states"),),

@@ -279,7 +279,7 @@ def test_load_graph_merges_params_files_and_overrides(tmp_path):
     assert e["driver_node"]["config"] == e["bus_emulator"]["config"]
     e = load_graph("emulated", {"bus_emulator": {"link": "/tmp/x", "config": "c.yaml"}},
                    only=["driver_node"]).resolve(tmp_path)
-    assert e == {"driver_node": {"design_file": "config/designs/e2_stage1_direct.yaml",
+    assert e == {"driver_node": {"design_file": "config/designs/e2_stage1_direct.yaml", "require_homing": False,
                                  "port": "/tmp/x", "config": "c.yaml"}}
     assert load_graph("emulated", {"driver_node": {"port": "/dev/ttyUSB1"}}).resolve(tmp_path)[
         "driver_node"]["port"] == "/dev/ttyUSB1"

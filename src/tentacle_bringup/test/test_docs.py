@@ -98,6 +98,9 @@ COMMANDS = {
     # tentacle_bringup
     "ros2 run tentacle_bringup bringup sim": "src/tentacle_bringup/test/test_bringup.py::test_full_sim_graph",
     "ros2 run tentacle_bringup bringup rig": "help",
+    # docs/real-rig.md: the first day, run in order on the factory-fresh emulated rig
+    **{cmd: "src/tentacle_bringup/test/test_real_rig_procedure.py::test_first_day_on_a_factory_fresh_emulated_rig"
+       for cmd in ("tentacle-bringup rig", "ros2 run tentacle_sim render_publisher")},
     "ros2 run tentacle_bringup bringup emulated":
         "src/tentacle_bringup/test/test_bringup.py::test_sigterm_leaves_no_process_behind",
     "tentacle-experiment":
