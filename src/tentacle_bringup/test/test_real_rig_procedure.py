@@ -148,7 +148,7 @@ def test_first_day_on_a_factory_fresh_emulated_rig(lab):
     scan = lab.run("tentacle-driver", "scan", "--port", lab.port, "--baud", "1000000")
     assert scan.stdout.splitlines() == [f"id={i} model=1020 baud=1000000 firmware=48 (XM430-W350)" for i in (1, 2)]
 
-    # camera intrinsics from board views (the emulated camera shows the board in 20 poses)
+    # camera intrinsics from board views (the emulated camera shows the board in 40 poses)
     lab.run("tentacle-vision-calibrate", "capture", "--source", "topic", "--out", str(lab.dir / "board"),
             "--count", "40", "--interval", "0.2")
     lab.run("tentacle-vision-calibrate", "intrinsics", "--images", str(lab.dir / "board" / "*.png"))
