@@ -33,7 +33,6 @@ import time
 
 import cv2
 import numpy as np
-import rclpy
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import CameraInfo, Image, JointState

@@ -56,7 +56,6 @@ import time
 
 import cv2
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped
 from rclpy.node import Node
@@ -76,7 +75,7 @@ from tentacle_ros.chain_tf import ChainTf, static_publisher, transform
 from tentacle_ros.topic_owner import TopicOwner
 
 from .camera import CameraModel
-from .estimator import IMPLAUSIBLE, MISSING, Estimate, estimator_from_files
+from .estimator import IMPLAUSIBLE, Estimate, estimator_from_files
 from .images import array_to_image, camera_from_msg, camera_info_msg, frame_size_problem, image_to_array
 from .layout import TagCalibration
 from .provenance import MAKES, check_provenance, expand_home
