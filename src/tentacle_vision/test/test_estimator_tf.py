@@ -3,14 +3,12 @@ kinematics of the angles it publishes), the calibrated camera on the latched /tf
 and the design's URDF on robot_description."""
 import os
 import signal
-import threading
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from tentacle_interfaces import contract
 from tentacle_model import forward_kinematics
 from tentacle_model.frames import chain_frames, chain_transforms, inverse_transform
 from tentacle_model.urdf import check_urdf
@@ -22,36 +20,22 @@ CALIBRATION = REPO / "config" / "vision" / "tag_calibration.yaml"
 EXACT = 1e-9
 
 
-class Inbox:
-    def __init__(self, ros, msg_type, topic, qos):
-        self.items, self.lock = [], threading.Lock()
-        ros.node.create_subscription(msg_type, topic, self._add, qos)
-
-    def _add(self, msg):
-        with self.lock:
-            self.items.append(msg)
-
-    def __len__(self):
-        with self.lock:
-            return len(self.items)
-
-
 def yaw(q) -> float:
     return 2 * np.arctan2(q.z, q.w)
 
 
-def test_estimator_publishes_the_estimated_chain_and_the_camera(tmp_path, renderer, scene, design, launch, ros):
+def test_estimator_publishes_the_estimated_chain_and_the_camera(tmp_path, renderer, scene, design, launch, ros,
+                                                                 inbox):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
     from tf2_msgs.msg import TFMessage
 
-    from tentacle_ros.chain_tf import DESCRIPTION_QOS, TF_QOS, TF_STATIC_QOS
 
     angles = np.array([[0.0, 0.0, 0.0], [0.5, -0.4, 0.3], [-0.6, 0.2, 0.7]])
     for k, theta in enumerate(angles):
         cv2.imwrite(str(tmp_path / f"frame_{k}.png"), renderer.render(theta, seed=k))
-    joints = Inbox(ros, JointState, "/tentacle/joint_states", contract.qos_profile("joint_states"))
-    tf = Inbox(ros, TFMessage, "/tf", TF_QOS)
+    joints = inbox(JointState, "joint_states")
+    tf = inbox(TFMessage, "/tf")
     node = launch("tentacle_vision", "joint_estimator", *NS, "-p", "source:=images", "-p",
                   f"path:={tmp_path / 'frame_*.png'}", "-p", "wait_for_subscribers:=1", "-p", "frame_rate:=10.0")
     ros.wait_for(lambda: len(joints) >= len(angles) and len(tf) >= len(angles), 30,
@@ -80,8 +64,8 @@ def test_estimator_publishes_the_estimated_chain_and_the_camera(tmp_path, render
         assert np.abs(np.array(js.position) - theta).max() < 0.01  # and those are the rendered angles
 
     # late subscribers (after every frame): the latched camera pose and robot model
-    static = Inbox(ros, TFMessage, "/tf_static", TF_STATIC_QOS)
-    description = Inbox(ros, String, "/tentacle/robot_description", DESCRIPTION_QOS)
+    static = inbox(TFMessage, "/tf_static")
+    description = inbox(String, "robot_description")
     ros.wait_for(lambda: len(static) and len(description), 15, "the latched /tf_static and robot_description")
     (camera,) = [t for m in static.items for t in m.transforms]
     assert (camera.header.frame_id, camera.child_frame_id) == ("base", "camera_optical_frame")
