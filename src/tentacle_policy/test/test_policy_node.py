@@ -337,3 +337,28 @@ def test_a_malformed_artifact_is_one_line_naming_the_field(launch, tmp_path):
     assert proc.proc.wait(60) == 1
     out = proc.output()
     assert "field evaluation_goals_m must be a non-empty list of finite [x, y]" in out and "Traceback" not in out, out
+
+
+def test_an_estop_aborts_the_episode_drops_the_queue_and_refuses_until_released(launch, graph, ros):
+    from std_msgs.msg import Bool
+
+    sim = start_sim(launch, "e1_goal1_direct")
+    policy = start_policy(launch, "e1_goal1_direct", "step_period_s:=0.2")  # 30 steps: 6 s to catch it in
+    estop = ros.node.create_publisher(Bool, f"{NS}/estop", contract.qos_profile("estop"))
+    first = graph.start(policy, closed=True, repetitions=3)
+    assert first.success, first.message
+    graph.ros.wait_for(lambda: any(e.event == 0 for e in list(graph.episodes)), 30, "the first episode to start")
+    estop.publish(Bool(data=True))  # what the driver publishes when it engages (or a button node)
+    end = graph.ended(first.first_episode_id, policy)
+    assert end.outcome == ABORTED and end.reason == "e-stop engaged: torque off" and end.steps < end.horizon, end
+    refused = graph.start(policy, closed=True)
+    assert not refused.success and "e-stop engaged" in refused.message, refused.message
+    time.sleep(0.5)
+    with graph.lock:  # the two queued episodes were dropped: nothing started after the abort
+        assert [e.id for e in graph.episodes if e.event == 0] == [first.first_episode_id]
+    estop.publish(Bool(data=False))  # the driver's ~/release
+    graph.ros.wait_for(lambda: "e-stop released" in policy.output(), 10, "the policy node hearing the release")
+    again = graph.start(policy, closed=True)
+    assert again.success, again.message
+    assert graph.ended(again.first_episode_id, policy).outcome == REACHED
+    assert sim.alive() and policy.stop() == 0
