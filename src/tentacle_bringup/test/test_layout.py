@@ -16,7 +16,8 @@ SRC = Path(__file__).resolve().parents[2]
 PRODUCT = ("tentacle_model", "tentacle_ros", "tentacle_interfaces", "tentacle_driver", "tentacle_vision",
            "tentacle_policy", "tentacle_codesign")
 #: The stand-ins' executables: shipped by tentacle_sim alone.
-STAND_IN_EXECUTABLES = {"sim_node", "bus_emulator", "emulation-build", "render_publisher", "tentacle-vision-render"}
+STAND_IN_EXECUTABLES = {"sim_node", "bus_emulator", "emulation-build", "render_publisher", "tentacle-vision-render",
+                        "fault", "tentacle-emulator-fault"}
 #: What makes a module a stand-in: it opens a pseudo-terminal (a fake serial port) or defines
 #: an emulated servo, bus, renderer or simulated chain.
 STAND_IN_CLASS = re.compile(r"Emulat|Render|^Sim[A-Z]|PhysicalChain|ChainProcess")

@@ -14,11 +14,13 @@ import argparse
 import sys
 import time
 
+from tentacle_interfaces.contract import NAMESPACE
+
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="tentacle-emulator-fault", description=__doc__.splitlines()[0])
     ap.add_argument("command", help="e.g. 'taut 1', 'offline 2', 'late 2 0.005'")
-    ap.add_argument("--namespace", default="/tentacle")
+    ap.add_argument("--namespace", default=NAMESPACE)
     ap.add_argument("--node", default="bus_emulator")
     ap.add_argument("--timeout", type=float, default=10.0, help="s to wait for the emulator")
     args = ap.parse_args(argv)

@@ -15,6 +15,7 @@ from pathlib import Path
 import cv2
 
 from tentacle_interfaces.contract import NAMESPACE
+from tentacle_model.checks import check_number
 
 from .sources import CameraSettings, SourceError, describe_device, device_target, open_source
 
@@ -42,10 +43,9 @@ def capture(args, say=print) -> list[Path]:
 
     Raises SourceError (ValueError for bad arguments) when the source cannot give them.
     """
-    if args.count < 1:
-        raise ValueError(f"--count: must be an integer >= 1, got {args.count}")
-    if args.interval < 0 or args.timeout <= 0:
-        raise ValueError(f"--interval must be >= 0 and --timeout > 0 s, got {args.interval} and {args.timeout}")
+    check_number("--count", args.count, int, minimum=1)
+    check_number("--interval", args.interval, float, minimum=0.0, unit="s")
+    check_number("--timeout", args.timeout, float, positive=True, unit="s")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     frames = _topic_frames(args) if args.source == "topic" else _capture_frames(args, say)
