@@ -104,7 +104,7 @@ COMMANDS = {
     "ros2 run tentacle_bringup bringup emulated":
         "src/tentacle_bringup/test/test_bringup.py::test_sigterm_leaves_no_process_behind",
     "tentacle-experiment":
-        "src/tentacle_bringup/test/test_experiment.py::test_emulated_rig_two_plus_two_episodes_closed_loop_no_worse",
+        "src/tentacle_bringup/test/test_experiment.py::test_emulated_rig_two_plus_two_episodes_beat_the_paper",
     "tentacle-rig home": "src/tentacle_bringup/test/test_rig_driver_commands.py::"
                          "test_home_reboot_and_diag_on_the_emulated_driver",
     "tentacle-rig reboot": "src/tentacle_bringup/test/test_rig_driver_commands.py::"

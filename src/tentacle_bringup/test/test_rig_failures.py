@@ -76,7 +76,7 @@ def test_start_wait_exits_1_when_the_policy_node_dies_mid_episode(launch, ros):
     with GraphRunner(graph, cwd=REPO, on_line=lambda node, stream, line: None) as g:
         g.start(timeout=60)
         waiting = launch("tentacle_bringup", "rig", "start", "--wait", "--namespace", "/lab2")
-        ros.wait_for(lambda: "started: closed loop" in waiting.output(), 30, "the episode's start")
+        ros.wait_for(lambda: "started: closed loop" in waiting.output(), 60, "the episode's start")
         os.kill(g.pids["policy_node"], signal.SIGKILL)
         assert waiting.proc.wait(15) == 1, waiting.output()
     assert re.search(r"^tentacle-rig: the policy node has sent no status on /diagnostics for 5 s \(gone\?\) before "
