@@ -143,6 +143,9 @@ def _episode_line(msg) -> str:
             f"{msg.reason or 'no reason given'}")
 
 
+NO_DESIGN_YET = "no design received yet"  # the policy node's refusal before the design topic reached it
+
+
 def _start(ros: CliNode, args) -> int:
     from tentacle_interfaces.srv import StartEpisode
 
@@ -152,7 +155,14 @@ def _start(ros: CliNode, args) -> int:
                                    repetitions=args.repetitions, use_goal=args.goal is not None)
     if args.goal is not None:
         request.goal.x, request.goal.y, request.goal.z = args.goal
-    response = ros.call(StartEpisode, f"{args.ns}/{START_SERVICE}", request, args.timeout, POLICY_HINT)
+    # a policy node just started has not heard the latched design yet and refuses: a moment, not
+    # an answer, so it is asked again (every 0.5 s) until --timeout
+    deadline = time.monotonic() + args.timeout
+    while True:
+        response = ros.call(StartEpisode, f"{args.ns}/{START_SERVICE}", request, args.timeout, POLICY_HINT)
+        if response.success or NO_DESIGN_YET not in response.message or time.monotonic() > deadline:
+            break
+        ros.spin_until(lambda: False, 0.5)
     code = _answer("start", response)
     if code or follower is None:
         return code
