@@ -226,23 +226,28 @@ class DriverCore:
         self._release_port()
         try:
             for k, s in enumerate(self.servos):
-                if not s.online or s.hardware_error:
-                    continue
-                block = self._read_block(s)  # where it is now: it may have moved since configure
-                if block is not None:
-                    self._apply_block(s, block)
-                try:
-                    self._hold_and_enable(s, k)
-                except _ServoFault as fault:  # offline: the loop's reconnect sets it up again
-                    s.online = False
-                    s.problem = f"enabling torque failed: {fault}"
-                    self.log("warn", f"{s.name} (ID {s.servo_id}): {s.problem}")
+                if s.online and not s.hardware_error:
+                    self._hold_where_it_is(s, k)  # it may have moved since configure
         except PORT_ERRORS as exc:
             self._port_lost(exc, self.clock())
             problem = self.port_problem
             self.close()
             raise DriverError(problem) from None
         self._choose_read()
+
+    def _hold_where_it_is(self, s: ServoState, k: int) -> bool:
+        """Read where ``s`` is now, hold it there with torque on; a servo that fails to is offline
+        (the loop's reconnect sets it up again). Returns whether it holds."""
+        block = self._read_block(s)
+        if block is not None:
+            self._apply_block(s, block)
+        try:
+            return self._hold_and_enable(s, k)
+        except _ServoFault as fault:
+            s.online = False
+            s.problem = f"enabling torque failed: {fault}"
+            self.log("warn", f"{s.name} (ID {s.servo_id}): {s.problem}")
+            return False
 
     def _open_and_set_up(self, torque: bool):
         try:
@@ -700,18 +705,17 @@ class DriverCore:
             return f"e-stop released (was: {was}); torque stays off until the driver is active"
         self._release_port()
         done = []
-        for k, s in enumerate(self.servos):
-            if not s.online or s.hardware_error:
-                done.append(f"ID {s.servo_id}: {s.problem or 'hardware error'}, left off")
-                continue
-            try:
-                block = self._read_block(s)  # where the bands left it while it was off
-                if block is not None:
-                    self._apply_block(s, block)
-                self._hold_and_enable(s, k)
-                done.append(f"ID {s.servo_id} holding θ_A = {s.position:+.3f} rad")
-            except _ServoFault as fault:
-                done.append(f"ID {s.servo_id}: {fault}")
+        try:
+            for k, s in enumerate(self.servos):
+                if not s.online or s.hardware_error:
+                    done.append(f"ID {s.servo_id}: {s.problem or 'hardware error'}, left off")
+                elif self._hold_where_it_is(s, k):  # where the bands left it while it was off
+                    done.append(f"ID {s.servo_id} holding θ_A = {s.position:+.3f} rad")
+                else:
+                    done.append(f"ID {s.servo_id}: {s.problem}")
+        except PORT_ERRORS as exc:  # gone: the loop reopens it and sets the servos up again
+            self._port_lost(exc, self.clock())
+            done.append(self.port_problem)
         self.log("info", f"e-stop released (was: {was}): " + "; ".join(done))
         return "e-stop released: " + "; ".join(done)
 
