@@ -165,6 +165,18 @@ def resolve_inputs(values: dict, kinds: dict, field: str = "{}") -> None:
             values[name] = str(resolve_input(values[name], *kind, field=field.format(name)))
 
 
+STATE_HOME_PREFIXES = ("$TENTAMORPH_HOME/", "${TENTAMORPH_HOME}/")  # how a file parameter names it
+
+
+def expand_state_home(value: str) -> str:
+    """``value`` with a leading ``$TENTAMORPH_HOME/`` replaced by the state directory the
+    :func:`user_output_dir` kinds live in (also when TENTAMORPH_HOME is unset); else unchanged."""
+    for prefix in STATE_HOME_PREFIXES:
+        if value.startswith(prefix):
+            return str(user_output_dir(STATE_KINDS[0]).parent / value[len(prefix):])
+    return value
+
+
 def user_output_dir(kind: str) -> Path:
     """Where outputs of ``kind`` go (not created here).
 

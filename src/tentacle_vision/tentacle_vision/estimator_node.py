@@ -70,7 +70,7 @@ from tentacle_model.names import joint_names
 from tentacle_ros.node_main import DropLog, all_finite, spin_node
 from tentacle_ros.params import ParameterError, declare
 from tentacle_model.paths import (DEFAULT_CAMERA_INFO, DEFAULT_DESIGN, DEFAULT_TAG_CALIBRATION, DEFAULT_TAGS, DESIGNS,
-                                  VISION, InputNotFoundError, resolve_inputs)
+                                  VISION, InputNotFoundError, expand_state_home, resolve_inputs)
 from tentacle_ros.chain_tf import ChainTf, static_publisher, transform
 from tentacle_ros.topic_owner import TopicOwner
 
@@ -78,7 +78,7 @@ from .camera import CameraModel
 from .estimator import IMPLAUSIBLE, Estimate, estimator_from_files
 from .images import array_to_image, camera_from_msg, camera_info_msg, frame_size_problem, image_to_array
 from .layout import TagCalibration
-from .provenance import MAKES, check_provenance, expand_home
+from .provenance import MAKES, check_provenance
 from .sources import CameraSettings, SourceError, describe_device, device_target, open_source
 from .tally import Tally
 from .yamlio import read_design
@@ -324,7 +324,7 @@ def resolve_calibration_inputs(p: dict) -> None:
     """The file parameters found (shipped defaults from any directory), ``$TENTAMORPH_HOME/``
     expanded; a missing calibration file names the command that makes it."""
     for name in MAKES:
-        p[name] = expand_home(p[name])
+        p[name] = expand_state_home(p[name])
     try:
         resolve_inputs(p, FILE_PARAMS, "parameter {}")
     except InputNotFoundError as exc:

@@ -19,16 +19,13 @@ from __future__ import annotations
 
 import math
 
-from tentacle_model.paths import user_output_dir
-
 EMULATED = "emulated"
 CALIBRATED = "calibrated"
 SOURCES = (EMULATED, CALIBRATED)
-HOME_PREFIXES = ("$TENTAMORPH_HOME/", "${TENTAMORPH_HOME}/")
 
 #: the command that makes each calibration file, for the message when one is missing
 MAKES = {
-    "camera_info_file": "tentacle-vision-calibrate capture --out captures --count 20 (wave the ChArUco board), "
+    "camera_info_file": "tentacle-vision-calibrate capture --out captures --count 40 (wave the ChArUco board), "
                         "then tentacle-vision-calibrate intrinsics --images 'captures/*.png'",
     "calibration_file": "tentacle-vision-calibrate capture --out straight --count 3 (chain held straight), "
                         "then tentacle-vision-calibrate tags --image straight/*.png",
@@ -37,14 +34,6 @@ MAKES = {
 
 class ProvenanceError(ValueError):
     """A calibration that must not be used here; the message names the file and the fix."""
-
-
-def expand_home(value: str) -> str:
-    """``value`` with a leading ``$TENTAMORPH_HOME/`` replaced by the state directory's base."""
-    for prefix in HOME_PREFIXES:
-        if value.startswith(prefix):
-            return str(user_output_dir("vision").parent / value[len(prefix):])
-    return value
 
 
 def calibration_source(meta: dict, what: str) -> str:

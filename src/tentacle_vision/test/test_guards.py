@@ -12,7 +12,8 @@ from sensor_msgs.msg import Image
 
 from tentacle_interfaces import contract
 from tentacle_vision.layout import TagCalibration
-from tentacle_vision.provenance import ProvenanceError, calibration_source, check_tags_match, expand_home
+from tentacle_model.paths import expand_state_home
+from tentacle_vision.provenance import ProvenanceError, calibration_source, check_tags_match
 
 REPO = Path(__file__).resolve().parents[3]
 NS = ["--ros-args", "-r", "__ns:=/tentacle"]
@@ -37,7 +38,7 @@ def test_tag_calibration_must_match_the_tag_map():
         check_tags_match({}, (0, 1, 2, 3), 0.03, "cal.yaml", "tags.yaml")
     with pytest.raises(ProvenanceError, match="meta.source must be one of emulated, calibrated, got 'real'"):
         calibration_source({"source": "real"}, "cal.yaml")
-    assert expand_home("$TENTAMORPH_HOME/vision/x.yaml") == os.path.join(os.environ["TENTAMORPH_HOME"], "vision/x.yaml")
+    assert expand_state_home("$TENTAMORPH_HOME/vision/x.yaml") == os.path.join(os.environ["TENTAMORPH_HOME"], "vision/x.yaml")
 
 
 def _one_line_exit(node, *needles):
